@@ -1,0 +1,13 @@
+# Published by every lockstep participant on /dct/lockstep/ack.
+# KIND_JOIN: announces the participant (sent periodically while waiting for a run).
+# KIND_ACK: step `step` of run `run_id` is done and its outputs are published.
+# KIND_LEAVE: the participant is shutting down.
+std_msgs/Header header
+uint32 run_id
+uint64 step
+string participant            # node role: engine, actuator, plant, tcu, recorder, or a foreign name
+uint8 KIND_JOIN = 0
+uint8 KIND_ACK = 1
+uint8 KIND_LEAVE = 2
+uint8 kind
+bool lockstep                 # false: a real-time participant the master must not wait for

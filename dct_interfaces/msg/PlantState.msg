@@ -1,0 +1,43 @@
+# Published by the `plant` node on /dct/plant/state at the start of every lockstep step k
+# (state at t_k, before inputs of step k are applied). Consumed by engine, actuator, TCU, recorder.
+#
+# Degrees of freedom, in this order (dof_names carries them too):
+#  open synchroniser, 15 DOF:
+#   0 engine, 1 flywheel, 2 clutch_drum, 3 gear1, 4 clutch2, 5 gear2, 6 sync2, 7 final_drive,
+#   8 shaft1, 9 shaft2, 10 shaft3, 11 shaft4, 12 differential, 13 hub, 14 vehicle
+#  closed synchroniser (after lockup), 14 DOF: as above with gear2 and sync2 merged into
+#   5 gear2_sync2, and the later ones shifted down by one.
+# Angles and speeds are in each element's own coordinate (gear ratios are in config/powertrain.yaml).
+std_msgs/Header header
+uint32 run_id
+uint64 step
+
+uint8 dof_count               # 15 open, 14 closed
+string[] dof_names
+float64[] angle_rad
+float64[] speed_rad_s
+
+float64 sleeve_position_m     # axial sleeve travel from neutral, positive towards the target gear
+float64 sleeve_velocity_m_s
+float64 sleeve_force_n        # net axial force on the sleeve used by the chamfer/cone laws
+
+uint8 PHASE_NEUTRAL = 0       # sleeve held by the detent
+uint8 PHASE_DETENT = 1        # detent breached, sleeve leaving neutral
+uint8 PHASE_FREE_FLY_RING = 2 # free travel to the ring chamfers, viscous cone torque
+uint8 PHASE_BLOCKING = 3      # sleeve held by ring chamfers, cone synchronises speeds
+uint8 PHASE_UNBLOCKING = 4    # ring turned back, sleeve follows the chamfer rotation
+uint8 PHASE_FREE_FLY_HUB = 5  # sleeve slides over the ring to the hub chamfers
+uint8 PHASE_INDEXING = 6      # hub chamfers turn the gear into alignment
+uint8 PHASE_LOCKED = 7        # sleeve interlocked with the hub: 14 DOF
+uint8 phase
+
+float64 cone_torque_nm        # torque of the cone clutch on gear2 (eq. 4)
+float64 chamfer_torque_nm     # torque of the blocking/indexing chamfers on gear2 (eq. 5)
+float64 sync_torque_nm        # total synchroniser torque on gear2 (the reaction acts on sync2)
+float64 slip_speed_rad_s      # gear2 speed - sync2 speed
+bool cone_stuck               # cone clutch in stiction
+bool locked                   # synchroniser locked (14 DOF)
+
+float64 engine_speed_rad_s    # = speed_rad_s[0], for consumers that need only the engine
+float64 engine_crank_angle_rad  # engine angle wrapped to [0, 4*pi)
+float64 vehicle_resistance_torque_nm  # eq. 9, at the wheels

@@ -1,0 +1,16 @@
+# Published by `sim_clock` on /dct/run/status (transient-local, reliable) when the state changes
+# and at least every 0.5 s of wall time while running.
+std_msgs/Header header        # stamp = simulated time of the last completed step
+uint32 run_id
+uint64 step
+float64 sim_time_s
+uint8 STATE_WAITING = 0       # waiting for participants
+uint8 STATE_RUNNING = 1
+uint8 STATE_DONE = 2
+uint8 STATE_FAILED = 3
+uint8 state
+string reason                 # why the run ended or failed; empty while running
+string[] participants         # participants seen
+uint8 phase                   # synchroniser phase (PlantState.PHASE_*) at the last step
+uint64 overruns               # real-time mode: steps that finished after their wall deadline
+uint64 rejected_messages      # input messages rejected by participants (bad values, stale steps)

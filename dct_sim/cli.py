@@ -1,0 +1,66 @@
+"""`dct-sim`: the command line. Each subcommand lives in its own module, imported on use.
+
+A subcommand module provides ``add_arguments(parser)`` and ``run(args) -> int``.
+Errors the user can fix (bad config, bad bag, missing node) end with one line on stderr and a
+non-zero exit code, never a traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+
+# name -> (module, one-line help). Later work adds its commands here.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "doctor": ("dct_sim.doctor", "check the installation: rclpy, rmw, messages, ament index, DDS scope"),
+}
+
+
+class UserError(Exception):
+    """An error to report as one line with exit code ``code`` (default 2)."""
+
+    def __init__(self, message: str, code: int = 2):
+        super().__init__(message)
+        self.code = code
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="dct-sim",
+        description="Synchroniser engagement in a dual clutch transmission powertrain: "
+                    "ROS 2 co-simulation, monolithic reference, recording and analysis.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name, (module, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        p.set_defaults(_module=module)
+        importlib.import_module(module).add_arguments(p)
+    return parser
+
+
+def default_ros_environment(env: dict | None = None) -> dict:
+    """DDS stays on this machine unless the user chose otherwise."""
+    env = os.environ if env is None else env
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return env
+
+
+def main(argv: list[str] | None = None) -> int:
+    default_ros_environment()
+    args = _parser().parse_args(argv)
+    from dct_sim.schema import ConfigError
+    try:
+        return int(importlib.import_module(args._module).run(args) or 0)
+    except (UserError, ConfigError) as err:
+        print(f"dct-sim {args.command}: error: {err}", file=sys.stderr)
+        return getattr(err, "code", 2)
+    except KeyboardInterrupt:
+        print(f"dct-sim {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

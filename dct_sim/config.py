@@ -1,0 +1,135 @@
+"""Load and validate a scenario file and the model files it includes.
+
+A scenario file (e.g. ``config/scenario_paper.yaml``) has two top-level keys:
+
+``include``  maps each model section to a YAML file, relative to the scenario file;
+``scenario`` holds the run itself (initial speeds, throttle, timing, step sizes).
+
+Everything is validated into typed records before anything runs; the first problem raises
+:class:`~dct_sim.schema.ConfigError` naming the file, the key, the value and what was expected.
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from dct_sim.schema import ConfigError, build, spec
+from dct_sim.physics.engine import EngineParams
+from dct_sim.physics.hydraulics import HydraulicsParams
+from dct_sim.physics.powertrain import PowertrainParams
+from dct_sim.physics.synchroniser import SynchroniserParams
+from dct_sim.physics.vehicle import VehicleParams
+
+SECTIONS = {
+    "powertrain": PowertrainParams,
+    "synchroniser": SynchroniserParams,
+    "hydraulics": HydraulicsParams,
+    "engine": EngineParams,
+    "vehicle": VehicleParams,
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class ScenarioParams:
+    """The run: what is engaged, initial state, timing and coupling steps."""
+    engine_model: str = spec(choices=("mean", "harmonic"), doc="engine model")
+    throttle: float = spec("1", minimum=0.0, maximum=1.0, doc="throttle opening, 0..1")
+    initial_engine_speed_rad_s: float = spec("rad/s", positive=True)
+    initial_wheel_speed_rad_s: float = spec("rad/s", positive=True)
+    initial_crank_angle_rad: float = spec("rad", nonnegative=True)
+    shift_command_time_s: float = spec("s", nonnegative=True, doc="TCU energises the solenoid")
+    release_after_lockup_s: float = spec("s", nonnegative=True, doc="TCU de-energises after lockup")
+    end_time_s: float = spec("s", positive=True, doc="run ends at this simulated time at the latest")
+    end_after_lockup_s: float = spec("s", nonnegative=True, doc="or this long after lockup")
+    macro_step_s: float = spec("s", positive=True, maximum=1e-2, doc="coupling (lockstep) step")
+    target_gear: int = spec(minimum=1, maximum=7)
+
+    def validate(self):
+        if self.end_time_s <= self.shift_command_time_s:
+            return ("end_time_s", self.end_time_s,
+                    f"a time after shift_command_time_s ({self.shift_command_time_s} s)")
+        if self.macro_step_s > self.end_time_s:
+            return ("macro_step_s", self.macro_step_s, f"at most end_time_s ({self.end_time_s} s)")
+        return None
+
+
+@dataclasses.dataclass(frozen=True)
+class SimConfig:
+    source: str
+    scenario: ScenarioParams
+    powertrain: PowertrainParams
+    synchroniser: SynchroniserParams
+    hydraulics: HydraulicsParams
+    engine: EngineParams
+    vehicle: VehicleParams
+
+    def replace_scenario(self, **changes: Any) -> "SimConfig":
+        return dataclasses.replace(self, scenario=dataclasses.replace(self.scenario, **changes))
+
+
+def config_dir() -> Path:
+    """Where the shipped config lives: $DCT_SIM_CONFIG_DIR, the source tree, or share/dct_sim."""
+    env = os.environ.get("DCT_SIM_CONFIG_DIR")
+    if env:
+        return Path(env)
+    here = Path(__file__).resolve().parent.parent / "config"
+    if (here / "scenario_paper.yaml").is_file():
+        return here
+    import sys
+    return Path(sys.prefix) / "share" / "dct_sim" / "config"
+
+
+def default_scenario_path() -> Path:
+    return config_dir() / "scenario_paper.yaml"
+
+
+def _read_yaml(path: Path, source: str) -> Any:
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise ConfigError(source, "file", str(path), "an existing YAML file") from None
+    except OSError as err:
+        raise ConfigError(source, "file", str(path), f"a readable file ({err.strerror})") from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark else "?"
+        raise ConfigError(str(path), where, getattr(err, "problem", str(err)), "valid YAML") from None
+
+
+def load_config(path: str | os.PathLike | None = None) -> SimConfig:
+    """Load a scenario file (default: the paper's scenario) and every model file it includes."""
+    path = Path(path) if path is not None else default_scenario_path()
+    top = _read_yaml(path, str(path))
+    source = str(path)
+    if not isinstance(top, dict):
+        raise ConfigError(source, "(top level)", top, "a mapping with keys include, scenario")
+    for key in top:
+        if key not in ("include", "scenario"):
+            raise ConfigError(source, str(key), top[key], "no such key (known: include, scenario)")
+    include = top.get("include")
+    if not isinstance(include, dict):
+        raise ConfigError(source, "include", include if include is not None else "<missing>",
+                          "a mapping of section -> file (" + ", ".join(SECTIONS) + ")")
+    records: dict[str, Any] = {}
+    for key in include:
+        if key not in SECTIONS:
+            raise ConfigError(source, f"include.{key}", include[key],
+                              "no such section (known: " + ", ".join(SECTIONS) + ")")
+    for section, cls in SECTIONS.items():
+        if section not in include:
+            raise ConfigError(source, f"include.{section}", "<missing>", "a YAML file name")
+        name = include[section]
+        if not isinstance(name, str):
+            raise ConfigError(source, f"include.{section}", name, "a YAML file name")
+        section_path = (path.parent / name)
+        records[section] = build(cls, _read_yaml(section_path, source), str(section_path))
+    if "scenario" not in top:
+        raise ConfigError(source, "scenario", "<missing>", "a mapping (ScenarioParams)")
+    scenario = build(ScenarioParams, top["scenario"], source, "scenario")
+    return SimConfig(source=source, scenario=scenario, **records)
