@@ -558,6 +558,7 @@ def report(params: EngineParams) -> str:
     rot_inertia = n * hp.rotating_mass_kg * r * r
     gas_i = np.argmax(p)
     dom = dominant_order(params, w, u, engine=eng)
+    mean = cycle_mean_torque(params, w, u)
     lines = [
         f"operating point: {w:g} rad/s ({w * 30 / math.pi:.0f} rpm), throttle {u:g}",
         f"geometry: {n} cylinders, bore {hp.bore_m * 1e3:g} mm, stroke {hp.stroke_m * 1e3:g} mm,"
@@ -565,8 +566,9 @@ def report(params: EngineParams) -> str:
         f" displacement {eng.displacement_m3 * 1e6:.0f} cm3, compression ratio"
         f" {hp.compression_ratio:g}, firing order {'-'.join(map(str, hp.firing_order))}",
         f"mean map torque: {MeanMap(params.mean_map).torque(w, u):.3f} Nm",
-        f"harmonic cycle mean (7200-point sampling of step torque): "
-        f"{cycle_mean_torque(params, w, u):.3f} Nm",
+        f"harmonic cycle mean (7200-point sampling of step torque): {mean:.3f} Nm"
+        f" ({(mean - cal.mean_torque_nm) / cal.mean_torque_nm:+.1e} relative to"
+        f" {cal.mean_torque_nm:g} Nm)",
         f"harmonic min / max / peak-to-peak: {torque.min():.1f} / {torque.max():.1f} / "
         f"{torque.max() - torque.min():.1f} Nm",
         f"BMEP at the operating point: {4 * math.pi * np.mean(torque) / eng.displacement_m3 / 1e5:.1f} bar",
@@ -580,7 +582,9 @@ def report(params: EngineParams) -> str:
         f"reciprocating inertia torque amplitude (order 2): "
         f"{amp_of(orders, order_spectrum_inertia(eng, w), 2.0):.1f} Nm",
         "order amplitudes (Nm): " + ", ".join(
-            f"{o:g}: {a:.1f}" for o, a in zip(orders[1:17], amp[1:17])),
+            f"{o:g}: {a:.1f}" for o, a in zip(orders[1:], amp[1:]) if o % 2.0 == 0 and o <= 12)
+        + f"; largest other order (not a multiple of 2): "
+          f"{max(a for o, a in zip(orders[1:], amp[1:]) if o % 2.0):.1e} Nm",
         f"dominant order: {dom:g} (firing order number n/2 = {firing_order_number(params):g}),"
         f" {order_frequency_hz(dom, w):.2f} Hz at {w:g} rad/s",
         f"inertia not in the torque (part of J_e = 0.4 kg m2): reciprocating mean"
