@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -46,12 +47,17 @@ class ScenarioParams:
     end_time_s: float = spec("s", positive=True, doc="run ends at this simulated time at the latest")
     end_after_lockup_s: float = spec("s", nonnegative=True, doc="or this long after lockup")
     macro_step_s: float = spec("s", positive=True, maximum=1e-2, doc="coupling (lockstep) step")
+    plant_max_sub_step_s: float = spec("s", positive=True, maximum=1e-3,
+                                       doc="largest internal step of the plant")
     target_gear: int = spec(minimum=1, maximum=7)
 
     def validate(self):
         if self.end_time_s <= self.shift_command_time_s:
             return ("end_time_s", self.end_time_s,
                     f"a time after shift_command_time_s ({self.shift_command_time_s} s)")
+        if self.plant_max_sub_step_s > self.macro_step_s:
+            return ("plant_max_sub_step_s", self.plant_max_sub_step_s,
+                    f"at most macro_step_s ({self.macro_step_s} s)")
         if self.macro_step_s > self.end_time_s:
             return ("macro_step_s", self.macro_step_s, f"at most end_time_s ({self.end_time_s} s)")
         return None
@@ -87,6 +93,17 @@ def default_scenario_path() -> Path:
     return config_dir() / "scenario_paper.yaml"
 
 
+class _Loader(yaml.SafeLoader):
+    """Safe loader that also reads YAML 1.2 floats such as 1e9 and 1.4e9 as numbers
+    (PyYAML's YAML 1.1 rules would silently make them strings)."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"""^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"""),
+    list("-+0123456789."))
+
+
 def _read_yaml(path: Path, source: str) -> Any:
     try:
         text = path.read_text()
@@ -95,7 +112,7 @@ def _read_yaml(path: Path, source: str) -> Any:
     except OSError as err:
         raise ConfigError(source, "file", str(path), f"a readable file ({err.strerror})") from None
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_Loader)
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark else "?"

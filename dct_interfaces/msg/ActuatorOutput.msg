@@ -1,8 +1,10 @@
 # Published by the `actuator` node on /dct/actuator/output, once per lockstep step k, after it
 # has received /dct/plant/state and the TCU command for step k. Consumed by the plant.
 # The force is the value at t_k. The plant applies, over [t_k, t_k+1),
-#   force(x) = piston_force_n + force_position_gradient_n_m * (x - sleeve_position_m)
-# i.e. the hydraulic spring of the compressible oil (coupling with derivatives, as FMI masters do).
+#   force(v) = piston_force_n + force_velocity_gradient_n_s_m * (v - sleeve_velocity_m_s)
+# the quasi-steady sensitivity of the chamber pressures to the sleeve velocity through the orifice
+# and leakage flows (coupling with derivatives, as FMI co-simulation masters do). Set the
+# gradient to 0 for plain zero-order-hold coupling.
 std_msgs/Header header
 uint32 run_id
 uint64 step
@@ -12,7 +14,8 @@ float64 chamber2_pressure_pa  # release-side chamber (C2 in Fig. 3)
 float64 supply_pressure_pa    # pressure at the active solenoid outlet after the solenoid delay
 float64 exhaust_pressure_pa
 float64 piston_force_n        # (p1 - p2) * piston area, positive towards the target gear
-float64 force_position_gradient_n_m   # d(force)/d(sleeve position), <= 0
+float64 force_velocity_gradient_n_s_m # d(force)/d(sleeve velocity), <= 0
 float64 sleeve_position_m     # sleeve position the force was computed for (x_k)
+float64 sleeve_velocity_m_s   # mean sleeve velocity over [t_k-1, t_k] the pressures were integrated with
 bool engage_solenoid_on       # solenoid states after the delay
 bool release_solenoid_on

@@ -1,0 +1,20 @@
+# The paper's scenario (Section 5.1): 3rd gear engaged, 4th being synchronised.
+include:
+  powertrain: powertrain.yaml
+  synchroniser: synchroniser.yaml
+  hydraulics: hydraulics.yaml
+  engine: engine.yaml
+  vehicle: vehicle.yaml
+scenario:
+  engine_model: mean                # mean | harmonic (Section 3.4)
+  throttle: 0.5                     # 50 % throttle (Section 5.1)
+  initial_engine_speed_rad_s: 182.0 # Section 5.1
+  initial_wheel_speed_rad_s: 40.0   # Section 5.1; 182/40 = 4.55 is the 3rd-gear overall ratio
+  initial_crank_angle_rad: 0.0      # cylinder 1 at firing TDC at t = 0
+  shift_command_time_s: 0.0         # TCU energises at t = 0; the 50 ms solenoid delay puts actuation at 50 ms (Fig. 6)
+  release_after_lockup_s: 0.02      # TCU de-energises 20 ms after lockup (detent holds the sleeve)
+  end_time_s: 0.4                   # hard stop
+  end_after_lockup_s: 0.05          # or 50 ms after lockup, enough to see post-lockup vibration
+  macro_step_s: 1.0e-4              # coupling step; see the convergence study in docs/VALIDATION.md
+  plant_max_sub_step_s: 1.0e-5      # plant internal step (the paper's maximum step, Section 5.1)
+  target_gear: 4

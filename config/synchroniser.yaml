@@ -1,0 +1,33 @@
+# Section `synchroniser` (dct_sim.physics.synchroniser.SynchroniserParams). The paper gives the
+# laws (eqs. 4-7) but no geometry; every value here is chosen, with its reason beside it.
+# Angles in rad (degrees in the comment). See docs/SYNCHRONISER.md.
+cone:
+  mean_radius_m: 0.037          # R_C: 37 mm, typical of a single-cone 4th-gear synchroniser (Socin & Walters range 30-45 mm)
+  cone_angle_rad: 0.1134        # alpha = 6.5 deg, standard cone angle (6-7 deg) avoiding self-locking
+  half_generatrix_m: 0.005      # b: 10 mm cone face width
+  friction_dynamic: 0.11        # f_C: brass/molybdenum lining in ATF, 0.08-0.12
+  friction_static: 0.13         # f_C,S: static a little above dynamic (stick-slip needs f_s > f_d)
+  oil_viscosity_pa_s: 0.008     # mu: ATF at ~80 C (about 9 cSt at 850 kg/m3)
+  oil_film_neutral_m: 2.0e-4    # h with the sleeve in neutral: 0.2 mm ring-to-cone clearance
+  oil_film_contact_m: 5.0e-6    # h when the film is squeezed at ring contact: ~ surface roughness, start of dry friction
+chamfer:
+  pitch_radius_m: 0.045         # R_I: 45 mm, chamfers sit outside the cone (R_I > R_C)
+  chamfer_angle_rad: 1.0472     # phi = 60 deg from the torque direction: blocks when f_C R_C/sin(a) > R_I (1-f tan phi)/(f+tan phi)
+  friction: 0.10                # f_I: lubricated steel on brass chamfers
+  ring_chamfer_depth_m: 0.6e-3  # axial travel while the ring is turned back (unblocking)
+  hub_teeth: 36                 # dog teeth on the gear hub: 10 deg pitch
+  hub_gap_half_width_rad: 0.015 # free play of a sleeve tooth in the hub gap (0.86 deg)
+  hub_initial_offset_rad: 0.05  # sleeve tooth 2.9 deg off the gap centre at first hub contact: lands on a chamfer flank (indexing happens)
+sleeve:
+  mass_kg: 0.8                  # m_S: sleeve 0.35 kg + fork, rod and piston 0.45 kg
+  detent_preload_n: 20.0        # ball-spring detent holding neutral
+  detent_peak_force_n: 60.0     # detent breach force, typical 40-80 N
+  detent_peak_position_m: 0.4e-3  # peak of the detent profile
+  detent_travel_m: 1.0e-3       # detent released after 1 mm
+  ring_contact_position_m: 2.0e-3 # X_0: neutral to ring chamfer contact (1 mm detent + 1 mm free travel)
+  hub_contact_position_m: 5.0e-3  # sleeve tooth tips reach the hub chamfer tips
+  engaged_position_m: 8.0e-3    # end stop, full engagement
+  seal_drag_coulomb_n: 10.0     # F_L: piston and rod seal friction
+  seal_drag_viscous_n_s_m: 20.0 # F_L viscous part
+  squeeze_film_n_s_m: 150.0     # F_F: squeezing the oil film between ring and cone
+  ring_slide_friction: 0.10     # f_R: sleeve sliding over the ring teeth (eq. 7)

@@ -1,0 +1,196 @@
+"""Monolithic co-simulation master: the lockstep loop of docs/ARCHITECTURE.md in one process.
+
+``simulate(config)`` returns a :class:`Result` whose ``series`` is a structured numpy array with
+one row per macro step (FMPy style: named fields, SI units in the names). The ROS nodes run the
+same subsystem calls in the same order, so the two agree bit for bit at the same macro step.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+from typing import Callable
+
+import numpy as np
+
+from dct_sim.config import SimConfig
+from dct_sim.physics import powertrain as pt
+from dct_sim.physics.engine import EngineInputs, make_engine
+from dct_sim.physics.hydraulics import Actuator, ActuatorInputs
+from dct_sim.physics.plant import BLOCKING, FREE_FLY_HUB, INDEXING, LOCKED, NEUTRAL, \
+    PHASE_NAMES, UNBLOCKING, Plant, PlantInputs
+from dct_sim.physics.tcu import ReferenceTcu, TcuInputs, TcuParams
+
+SCALAR_FIELDS = (
+    ("step", np.int64), ("time_s", float), ("phase", np.int8),
+    ("sleeve_position_m", float), ("sleeve_velocity_m_s", float), ("sleeve_force_n", float),
+    ("cone_torque_nm", float), ("chamfer_torque_nm", float), ("sync_torque_nm", float),
+    ("slip_speed_rad_s", float), ("cone_stuck", bool), ("locked", bool),
+    ("engine_torque_nm", float), ("engine_speed_rad_s", float), ("crank_angle_rad", float),
+    ("vehicle_resistance_torque_nm", float), ("lockup_impulse_nm", float),
+    ("chamber1_pressure_pa", float), ("chamber2_pressure_pa", float),
+    ("supply_pressure_pa", float), ("piston_force_n", float),
+    ("force_velocity_gradient_n_s_m", float),
+    ("engage_solenoid_on", bool), ("release_solenoid_on", bool), ("engage_command", bool),
+)
+DOF_FIELDS = tuple((f"angle_{n}_rad", float) for n in pt.DOF_NAMES_OPEN) + \
+    tuple((f"speed_{n}_rad_s", float) for n in pt.DOF_NAMES_OPEN)
+SERIES_DTYPE = np.dtype(list(SCALAR_FIELDS) + list(DOF_FIELDS))
+
+EVENT_KEYS = ("solenoid_on_s", "sleeve_move_start_s", "ring_contact_s", "sync_complete_s",
+              "unblock_s", "ring_release_s", "indexing_start_s", "lockup_s")
+
+
+@dataclasses.dataclass(frozen=True)
+class Result:
+    engine: str
+    macro_step_s: float
+    wall_time_s: float
+    series: np.ndarray
+
+    def summary(self) -> dict:
+        return summarise(self.series, self.engine, self.macro_step_s, self.wall_time_s)
+
+
+def open_vector(values: np.ndarray, locked: bool) -> np.ndarray:
+    """15-DOF view of a plant vector: after lockup gear2 takes the merged value."""
+    if not locked:
+        return values
+    return np.insert(values, pt.GEAR2, values[pt.SYNC2 - 1])
+
+
+def tcu_params(config: SimConfig) -> TcuParams:
+    sc = config.scenario
+    return TcuParams(sc.shift_command_time_s, sc.release_after_lockup_s, sc.target_gear)
+
+
+class RunClock:
+    """When does the run end: at end_time_s, or end_after_lockup_s after lockup."""
+
+    def __init__(self, config: SimConfig, macro_step_s: float):
+        sc = config.scenario
+        self.h = macro_step_s
+        self.n_max = int(math.floor(sc.end_time_s / macro_step_s + 1e-9))
+        self.after_lockup = sc.end_after_lockup_s
+        self.lockup_step: int | None = None
+
+    def finished(self, k: int, locked: bool) -> bool:
+        if locked and self.lockup_step is None:
+            self.lockup_step = k
+        if self.lockup_step is not None and (k - self.lockup_step) * self.h >= self.after_lockup - 1e-12:
+            return True
+        return k >= self.n_max
+
+
+def simulate(config: SimConfig, engine_model: str | None = None, macro_step_s: float | None = None,
+             progress: Callable[[float, float, int, str], None] | None = None) -> Result:
+    """Run the scenario in one process; ``progress(sim_t, fraction, steps_per_s, phase)``."""
+    sc = config.scenario
+    engine_model = engine_model or sc.engine_model
+    h = macro_step_s or sc.macro_step_s
+    if sc.plant_max_sub_step_s > h:
+        config = config.replace_scenario(plant_max_sub_step_s=h)
+    plant, actuator = Plant(config), Actuator(config.hydraulics)
+    engine, tcu = make_engine(config.engine, engine_model), ReferenceTcu(tcu_params(config))
+    clock = RunClock(config, h)
+    series = np.zeros(clock.n_max + 1, dtype=SERIES_DTYPE)
+    p_state, p_out = plant.initial()
+    a_state, e_state, t_state = actuator.initial(p_out.sleeve_position_m), engine.initial(), tcu.initial()
+    n_dof = len(pt.DOF_NAMES_OPEN)
+    angle_cols = [f"angle_{n}_rad" for n in pt.DOF_NAMES_OPEN]
+    speed_cols = [f"speed_{n}_rad_s" for n in pt.DOF_NAMES_OPEN]
+    wall0 = last_report = time.perf_counter()
+    k = 0
+    while True:
+        t_k = k * h
+        t_state, cmd = tcu.step(t_state, TcuInputs(t_k, p_out.locked), h)
+        e_state, e_out = engine.step(e_state, EngineInputs(p_out.engine_speed_rad_s,
+                                                           p_out.engine_crank_angle_rad,
+                                                           sc.throttle), h)
+        a_state, a_out = actuator.step(a_state, ActuatorInputs(
+            t_k, p_out.sleeve_position_m, cmd.engage_solenoid_on, cmd.release_solenoid_on,
+            cmd.supply_pressure_pa), h)
+        row = series[k]
+        row["step"], row["time_s"], row["phase"] = k, t_k, p_out.phase
+        for name in ("sleeve_position_m", "sleeve_velocity_m_s", "sleeve_force_n", "cone_torque_nm",
+                     "chamfer_torque_nm", "sync_torque_nm", "slip_speed_rad_s", "cone_stuck",
+                     "locked", "engine_speed_rad_s", "vehicle_resistance_torque_nm",
+                     "lockup_impulse_nm"):
+            row[name] = getattr(p_out, name)
+        row["crank_angle_rad"] = p_out.engine_crank_angle_rad
+        row["engine_torque_nm"] = e_out.torque_nm
+        for name in ("chamber1_pressure_pa", "chamber2_pressure_pa", "supply_pressure_pa",
+                     "piston_force_n", "force_velocity_gradient_n_s_m", "engage_solenoid_on",
+                     "release_solenoid_on"):
+            row[name] = getattr(a_out, name)
+        row["engage_command"] = cmd.engage_solenoid_on
+        q = open_vector(p_out.angle_rad, p_out.locked)
+        w = open_vector(p_out.speed_rad_s, p_out.locked)
+        for i in range(n_dof):
+            row[angle_cols[i]] = q[i]
+            row[speed_cols[i]] = w[i]
+        if not (math.isfinite(p_out.sleeve_position_m) and np.all(np.isfinite(w))):
+            raise FloatingPointError(
+                f"non-finite plant state at t={t_k:.6f} s in phase {PHASE_NAMES[p_out.phase]} "
+                f"(engine torque {e_out.torque_nm:.3g} Nm, piston force {a_out.piston_force_n:.3g} N)")
+        if clock.finished(k, p_out.locked):
+            break
+        p_state, p_out = plant.step(p_state, PlantInputs(
+            e_out.torque_nm, a_out.piston_force_n, a_out.force_velocity_gradient_n_s_m,
+            a_out.sleeve_velocity_m_s), h)
+        k += 1
+        if progress is not None and (k & 255) == 0:
+            now = time.perf_counter()
+            if now - last_report >= 0.5:
+                last_report = now
+                progress(t_k, k / clock.n_max, int(k / (now - wall0)), PHASE_NAMES[p_out.phase])
+    wall = time.perf_counter() - wall0
+    return Result(engine_model, h, wall, series[:k + 1].copy())
+
+
+def _first_time(series: np.ndarray, mask: np.ndarray) -> float | None:
+    idx = np.flatnonzero(mask)
+    return float(series["time_s"][idx[0]]) if idx.size else None
+
+
+def events(series: np.ndarray) -> dict:
+    phase = series["phase"]
+    blocking = phase == BLOCKING
+    return {
+        "solenoid_on_s": _first_time(series, series["engage_solenoid_on"]),
+        "sleeve_move_start_s": _first_time(series, phase > NEUTRAL),
+        "ring_contact_s": _first_time(series, phase >= BLOCKING),
+        "sync_complete_s": _first_time(series, (blocking & series["cone_stuck"]) | (phase == UNBLOCKING)),
+        "unblock_s": _first_time(series, phase >= UNBLOCKING),
+        "ring_release_s": _first_time(series, phase >= FREE_FLY_HUB),
+        "indexing_start_s": _first_time(series, phase == INDEXING),
+        "lockup_s": _first_time(series, phase == LOCKED),
+    }
+
+
+def stick_slip_episodes(series: np.ndarray) -> int:
+    """Breakaways of the stuck cone (stuck -> slipping) while the sleeve is at the ring."""
+    at_ring = (series["phase"] == BLOCKING) | (series["phase"] == UNBLOCKING)
+    stuck = series["cone_stuck"] & at_ring
+    return int(np.count_nonzero(stuck[:-1] & ~stuck[1:] & at_ring[1:]))
+
+
+def summarise(series: np.ndarray, engine: str, macro_step_s: float, wall_time_s: float) -> dict:
+    impulse = series["lockup_impulse_nm"]
+    torque = np.where(impulse > 0, series["sync_torque_nm"] * 0, series["sync_torque_nm"])
+    return {
+        "engine": engine,
+        "sim_time_s": float(series["time_s"][-1]),
+        "wall_time_s": wall_time_s,
+        "macro_step_s": macro_step_s,
+        "events": events(series),
+        "stick_slip_episodes": stick_slip_episodes(series),
+        "peak_sync_torque_nm": float(np.max(np.abs(torque))) if len(torque) else 0.0,
+        "lockup_impulse_nm": float(np.max(impulse)) if len(impulse) else 0.0,
+    }
+
+
+def print_progress(sim_t: float, fraction: float, steps_per_s: int, phase: str) -> None:
+    print(f"  t = {sim_t * 1e3:7.1f} ms  ({min(fraction, 1) * 100:5.1f} %)  "
+          f"{steps_per_s:7d} steps/s  phase {phase}", file=sys.stderr, flush=True)

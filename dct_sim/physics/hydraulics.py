@@ -1,0 +1,207 @@
+"""Hydraulic actuator: on/off solenoids with a delay feeding a double-acting cylinder.
+
+Eqs. 1-2 and A.1-A.6 of the paper: each chamber's pressure follows
+    dp/dt = beta / V(x) * (Q_orifice - Q_leak -/+ A_p * dx/dt)
+with a sharp-edged orifice to supply (solenoid on) or exhaust (off), annular leakage past the
+piston to drain, and the volume change of the moving piston. The orifice law is regularised
+below ``transition_pressure_pa`` (laminar flow), which keeps dQ/dp finite at zero pressure drop.
+Integration: backward Euler with Newton per chamber, sub-steps of ``sub_step_s``; it is
+L-stable for this stiff system (pressure time constants of tens of microseconds), so the step
+size is set by accuracy only.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from dct_sim.schema import spec
+
+
+@dataclasses.dataclass(frozen=True)
+class HydraulicsParams:
+    bulk_modulus_pa: float = spec("Pa", positive=True)
+    oil_density_kg_m3: float = spec("kg/m^3", positive=True)
+    discharge_coefficient: float = spec("1", positive=True, maximum=1.0)
+    piston_diameter_m: float = spec("m", positive=True)
+    orifice_diameter_m: float = spec("m", positive=True)
+    radial_clearance_m: float = spec("m", positive=True)
+    dead_volume_m3: float = spec("m^3", positive=True)
+    supply_pressure_pa: float = spec("Pa", positive=True)
+    exhaust_pressure_pa: float = spec("Pa", nonnegative=True)
+    solenoid_delay_s: float = spec("s", nonnegative=True)
+    transition_pressure_pa: float = spec("Pa", positive=True)
+    sub_step_s: float = spec("s", positive=True)
+    max_stroke_m: float = spec("m", positive=True)
+
+    def validate(self):
+        if self.exhaust_pressure_pa >= self.supply_pressure_pa:
+            return ("exhaust_pressure_pa", self.exhaust_pressure_pa,
+                    f"below supply_pressure_pa ({self.supply_pressure_pa} Pa)")
+        area = math.pi * self.piston_diameter_m ** 2 / 4
+        if area * self.max_stroke_m >= self.dead_volume_m3:
+            return ("dead_volume_m3", self.dead_volume_m3,
+                    f"more than piston area * max_stroke_m ({area * self.max_stroke_m:.3e} m^3), "
+                    "so the release chamber keeps a positive volume")
+        return None
+
+
+@dataclasses.dataclass(frozen=True)
+class ActuatorInputs:
+    time_s: float
+    sleeve_position_m: float
+    engage_solenoid_on: bool
+    release_solenoid_on: bool
+    supply_pressure_pa: float = 0.0     # 0 or NaN: configured default
+
+
+@dataclasses.dataclass(frozen=True)
+class ActuatorState:
+    time_s: float | None                 # time of the last step (None before the first)
+    chamber1_pressure_pa: float
+    chamber2_pressure_pa: float
+    sleeve_position_m: float
+    sleeve_velocity_m_s: float           # mean velocity over the last interval
+    commanded: tuple                     # (engage_on, release_on, supply_pa) last commanded
+    active: tuple                        # (engage_on, release_on, supply_pa) at the chambers now
+    pending: tuple                       # ((t_effective, engage_on, release_on, supply_pa), ...)
+
+
+@dataclasses.dataclass(frozen=True)
+class ActuatorOutputs:
+    time_s: float
+    chamber1_pressure_pa: float
+    chamber2_pressure_pa: float
+    supply_pressure_pa: float
+    exhaust_pressure_pa: float
+    piston_force_n: float
+    force_velocity_gradient_n_s_m: float
+    sleeve_position_m: float
+    sleeve_velocity_m_s: float
+    engage_solenoid_on: bool
+    release_solenoid_on: bool
+
+
+class Actuator:
+    """Solenoid delay + double-acting cylinder. ``step`` integrates the chambers over
+    [t_k-1, t_k] along the sleeve motion x_k-1 -> x_k, then registers the command of step k."""
+
+    def __init__(self, params: HydraulicsParams):
+        self.p = params
+        self.area_m2 = math.pi * params.piston_diameter_m ** 2 / 4
+        self._orifice_k = params.discharge_coefficient * math.pi * params.orifice_diameter_m ** 2 / 4 \
+            * math.sqrt(2.0 / params.oil_density_kg_m3)
+        self._leak_k = params.discharge_coefficient * math.pi * params.piston_diameter_m \
+            * params.radial_clearance_m * math.sqrt(2.0 / params.oil_density_kg_m3)
+        self._pt2 = params.transition_pressure_pa ** 2
+
+    # --- flows ----------------------------------------------------------------------------
+    def _flow(self, k: float, dp: float) -> tuple[float, float]:
+        """Regularised orifice flow k*dp/(dp^2+pt^2)^(1/4) and its derivative d/d(dp)."""
+        s = dp * dp + self._pt2
+        r = s ** -0.25
+        return k * dp * r, k * (0.5 * dp * dp + self._pt2) * r / s
+
+    def _chamber_step(self, p_old: float, p_src: float, volume_m3: float, dvdt: float, h: float) -> float:
+        """Backward Euler for one chamber: p = p_old + h*beta/V*(Q_in(p) - Q_leak(p) - dV/dt)."""
+        g = self.p.bulk_modulus_pa / volume_m3 * h
+        p_exh = self.p.exhaust_pressure_pa
+        p = p_old
+        for _ in range(30):
+            q_in, dq_in = self._flow(self._orifice_k, p_src - p)
+            q_lk, dq_lk = self._flow(self._leak_k, p - p_exh)
+            res = p - p_old - g * (q_in - q_lk - dvdt)
+            jac = 1.0 + g * (dq_in + dq_lk)
+            dp = res / jac
+            p -= dp
+            if p < 0.0:              # no pressure below zero: cavitation floor
+                p = 0.0
+            if abs(dp) < 1e-3:       # 1 mPa
+                break
+        return p
+
+    def _advance(self, p1: float, p2: float, x0: float, x1: float, h_total: float,
+                 active: tuple) -> tuple[float, float]:
+        if h_total <= 0.0:
+            return p1, p2
+        engage, release, supply = active
+        p_src1 = supply if engage else self.p.exhaust_pressure_pa
+        p_src2 = supply if release else self.p.exhaust_pressure_pa
+        n = max(1, math.ceil(h_total / self.p.sub_step_s - 1e-9))
+        h = h_total / n
+        v = (x1 - x0) / h_total
+        a = self.area_m2
+        for i in range(1, n + 1):
+            x = x0 + (x1 - x0) * i / n
+            p1 = self._chamber_step(p1, p_src1, self.p.dead_volume_m3 + a * x, a * v, h)
+            p2 = self._chamber_step(p2, p_src2, self.p.dead_volume_m3 - a * x, -a * v, h)
+        return p1, p2
+
+    # --- co-simulation interface ----------------------------------------------------------
+    def initial(self, sleeve_position_m: float = 0.0) -> ActuatorState:
+        pe = self.p.exhaust_pressure_pa
+        off = (False, False, self.p.supply_pressure_pa)
+        return ActuatorState(None, pe, pe, sleeve_position_m, 0.0, off, off, ())
+
+    def step(self, state: ActuatorState, inputs: ActuatorInputs, dt: float):
+        t_new = inputs.time_s
+        p1, p2 = state.chamber1_pressure_pa, state.chamber2_pressure_pa
+        active, pending = state.active, list(state.pending)
+        if state.time_s is not None:
+            t, x_old, x_new = state.time_s, state.sleeve_position_m, inputs.sleeve_position_m
+            span = t_new - t
+            # split the interval at every solenoid switching that falls inside it
+            while True:
+                t_switch = pending[0][0] if pending else math.inf
+                t_end = min(t_switch, t_new)
+                x_end = x_new if span <= 0 else x_old + (x_new - x_old) * (t_end - state.time_s) / span
+                x_start = x_old + (x_new - x_old) * (t - state.time_s) / span if span > 0 else x_new
+                p1, p2 = self._advance(p1, p2, x_start, x_end, t_end - t, active)
+                t = t_end
+                if t_switch <= t_new:
+                    active = pending.pop(0)[1:]
+                else:
+                    break
+        else:
+            while pending and pending[0][0] <= t_new:
+                active = pending.pop(0)[1:]
+        supply = inputs.supply_pressure_pa
+        if not (supply > 0.0) or not math.isfinite(supply):
+            supply = self.p.supply_pressure_pa
+        command = (bool(inputs.engage_solenoid_on), bool(inputs.release_solenoid_on), supply)
+        if command != state.commanded:
+            t_eff = t_new + self.p.solenoid_delay_s
+            pending.append((t_eff,) + command)
+            if self.p.solenoid_delay_s == 0.0:
+                active = pending.pop()[1:]
+        v_mean = 0.0
+        if state.time_s is not None and t_new > state.time_s:
+            v_mean = (inputs.sleeve_position_m - state.sleeve_position_m) / (t_new - state.time_s)
+        new_state = ActuatorState(t_new, p1, p2, inputs.sleeve_position_m, v_mean, command,
+                                  active, tuple(pending))
+        return new_state, self.outputs(new_state)
+
+    def velocity_gradient_n_s_m(self, state: ActuatorState) -> float:
+        """Quasi-steady d(force)/d(velocity): each chamber's pressure settles (time constant
+        V/(beta*dQ/dp), microseconds) where its orifice and leakage flows balance A*v."""
+        engage, release, supply = state.active
+        pe = self.p.exhaust_pressure_pa
+        g = []
+        for p, on in ((state.chamber1_pressure_pa, engage), (state.chamber2_pressure_pa, release)):
+            src = supply if on else pe
+            g.append(self._flow(self._orifice_k, src - p)[1] + self._flow(self._leak_k, p - pe)[1])
+        a2 = self.area_m2 ** 2
+        return -a2 * (1.0 / g[0] + 1.0 / g[1])
+
+    def outputs(self, state: ActuatorState) -> ActuatorOutputs:
+        a, x = self.area_m2, state.sleeve_position_m
+        engage, release, supply = state.active
+        return ActuatorOutputs(
+            time_s=state.time_s if state.time_s is not None else 0.0,
+            chamber1_pressure_pa=state.chamber1_pressure_pa,
+            chamber2_pressure_pa=state.chamber2_pressure_pa,
+            supply_pressure_pa=supply if (engage or release) else self.p.exhaust_pressure_pa,
+            exhaust_pressure_pa=self.p.exhaust_pressure_pa,
+            piston_force_n=(state.chamber1_pressure_pa - state.chamber2_pressure_pa) * a,
+            force_velocity_gradient_n_s_m=self.velocity_gradient_n_s_m(state),
+            sleeve_position_m=x, sleeve_velocity_m_s=state.sleeve_velocity_m_s,
+            engage_solenoid_on=engage, release_solenoid_on=release)

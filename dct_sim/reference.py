@@ -1,0 +1,64 @@
+"""`dct-sim reference`: the paper's scenario in one process, no ROS.
+
+Writes DIR/timeseries.npz (one array per field, units in the names) and DIR/summary.json.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from dct_sim.cli import UserError
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--engine", choices=("mean", "harmonic"), default=None,
+                        help="engine model (default: the scenario's engine_model)")
+    parser.add_argument("--config", default=None, metavar="FILE",
+                        help="scenario file (default: config/scenario_paper.yaml)")
+    parser.add_argument("--macro-step", type=float, default=None, metavar="S",
+                        help="coupling step in s (default: the scenario's macro_step_s)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def write_result(result, out: Path) -> dict:
+    out.mkdir(parents=True, exist_ok=True)
+    series = result.series
+    np.savez_compressed(out / "timeseries.npz", **{name: series[name] for name in series.dtype.names})
+    summary = result.summary()
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def format_summary(summary: dict) -> str:
+    lines = [f"engine {summary['engine']}, {summary['sim_time_s'] * 1e3:.1f} ms simulated in "
+             f"{summary['wall_time_s']:.2f} s wall (macro step {summary['macro_step_s']:g} s)"]
+    for key, value in summary["events"].items():
+        shown = "never" if value is None else f"{value * 1e3:8.2f} ms"
+        lines.append(f"  {key:22s} {shown}")
+    lines.append(f"  stick-slip episodes    {summary['stick_slip_episodes']}")
+    lines.append(f"  peak sync torque       {summary['peak_sync_torque_nm']:.1f} Nm")
+    lines.append(f"  lockup impulse         {summary['lockup_impulse_nm']:.1f} Nm (equivalent over one step)")
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    from dct_sim.config import load_config
+    from dct_sim.cosim import print_progress, simulate
+    config = load_config(args.config)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out}: exists and is not a directory")
+    if args.macro_step is not None and not (0 < args.macro_step <= 1e-2):
+        raise UserError(f"--macro-step {args.macro_step}: expected a step in (0, 0.01] s")
+    try:
+        result = simulate(config, args.engine, args.macro_step,
+                          progress=None if args.quiet else print_progress)
+    except FloatingPointError as err:
+        raise UserError(f"numerical failure: {err}", code=3) from None
+    summary = write_result(result, out)
+    print(format_summary(summary))
+    print(f"wrote {out / 'timeseries.npz'} and {out / 'summary.json'}")
+    return 0 if summary["events"]["lockup_s"] is not None else 1
