@@ -14,6 +14,7 @@ import sys
 # name -> (module, one-line help). Later work adds its commands here.
 COMMANDS: dict[str, tuple[str, str]] = {
     "doctor": ("dct_sim.doctor", "check the installation: rclpy, rmw, messages, ament index, DDS scope"),
+    "reference": ("dct_sim.reference", "run the paper's scenario in one process (no ROS): timeseries.npz + summary.json"),
 }
 
 
