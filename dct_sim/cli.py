@@ -15,6 +15,7 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "doctor": ("dct_sim.doctor", "check the installation: rclpy, rmw, messages, ament index, DDS scope"),
     "reference": ("dct_sim.reference", "run the paper's scenario in one process (no ROS): timeseries.npz + summary.json"),
+    "fft": ("dct_sim.analysis.fft", "spectra of the sleeve relative vibration (sync/indexing windows) and their peaks"),
 }
 
 
