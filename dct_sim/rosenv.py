@@ -1,0 +1,179 @@
+"""The environment of every process dct_sim starts, and where its node executables are.
+
+Every part of the project that starts a process (the ``run`` command, tests, benchmarks) builds
+the child's environment with :func:`ros_child_env` and finds a node with
+:func:`node_executable`, so that
+
+* DDS stays on this machine: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless the user chose
+  otherwise;
+* the ament index (``AMENT_PREFIX_PATH``) includes the installation this Python belongs to, so
+  ``dct_sim`` and ``dct_interfaces`` resolve as they do for ``ros2 run``;
+* a test session can use a private ``ROS_DOMAIN_ID`` (:func:`pick_free_domain_id`).
+
+Imports nothing from ROS at module level except where a function needs it.
+"""
+from __future__ import annotations
+
+import contextlib
+import errno
+import fcntl
+import os
+import random
+import sys
+import tempfile
+from pathlib import Path
+from typing import Iterator, Mapping
+
+PACKAGE = "dct_sim"
+DISCOVERY_RANGE_VAR = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+DEFAULT_DISCOVERY_RANGE = "LOCALHOST"
+#: Domain ids handed out by :func:`pick_free_domain_id`. 0 (everybody's default) is left alone;
+#: 1..101 are valid on Linux with the default port mapping whatever the participant count.
+DOMAIN_ID_RANGE = range(1, 102)
+LOCK_DIR = Path(tempfile.gettempdir()) / "dct_sim_domain_locks"
+
+_held_domain_locks: dict[int, int] = {}   # domain id -> open, flock'ed file descriptor
+
+
+def ament_prefix(prefix: str | os.PathLike | None = None) -> str | None:
+    """``prefix`` (default ``sys.prefix``) if it holds an ament index, else ``None``."""
+    p = Path(sys.prefix if prefix is None else prefix)
+    return str(p) if (p / "share" / "ament_index" / "resource_index").is_dir() else None
+
+
+def ros_child_env(base: Mapping[str, str] | None = None,
+                  domain_id: int | None = None) -> dict[str, str]:
+    """A copy of ``base`` (default ``os.environ``) fit for a ROS child process of dct_sim.
+
+    * ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is set to ``LOCALHOST`` unless already set (non-empty);
+    * ``AMENT_PREFIX_PATH`` gets ``sys.prefix`` in front, when that prefix has an ament index and
+      is not listed yet (the venv of a ``./setup.sh`` install; a colcon install is already listed
+      by its ``setup.bash``);
+    * ``ROS_DOMAIN_ID`` is set when ``domain_id`` is given.
+    """
+    env = dict(os.environ if base is None else base)
+    if not env.get(DISCOVERY_RANGE_VAR):
+        env[DISCOVERY_RANGE_VAR] = DEFAULT_DISCOVERY_RANGE
+    own = ament_prefix()
+    if own is not None:
+        paths = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+        if not any(_same_path(p, own) for p in paths):
+            env["AMENT_PREFIX_PATH"] = os.pathsep.join([own, *paths])
+    if domain_id is not None:
+        check_domain_id(domain_id)
+        env["ROS_DOMAIN_ID"] = str(int(domain_id))
+    return env
+
+
+def _same_path(a: str, b: str) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return os.path.normpath(a) == os.path.normpath(b)
+
+
+def check_domain_id(domain_id: int) -> int:
+    """``domain_id`` as an int, or ``ValueError`` if it is not a valid ROS 2 domain id."""
+    if isinstance(domain_id, bool) or int(domain_id) != domain_id or not 0 <= domain_id <= 232:
+        raise ValueError(f"ROS_DOMAIN_ID {domain_id!r}: expected an integer 0..232")
+    return int(domain_id)
+
+
+def pick_free_domain_id(candidates: range | list[int] = DOMAIN_ID_RANGE) -> int:
+    """A ``ROS_DOMAIN_ID`` that no other dct_sim session on this machine holds.
+
+    Each id is claimed with an exclusive ``fcntl.flock`` on ``<tmp>/dct_sim_domain_locks/<id>.lock``;
+    the lock is held, by this process, until :func:`release_domain_id` or the process ends (the
+    kernel drops it then, even after ``kill -9``). Two test suites started at the same time get
+    different ids. The search starts at a random id so that sessions rarely contend.
+    """
+    LOCK_DIR.mkdir(mode=0o777, parents=True, exist_ok=True)
+    with contextlib.suppress(OSError):
+        os.chmod(LOCK_DIR, 0o1777)   # shared by every user, like /tmp
+    ids = list(candidates)
+    start = random.randrange(len(ids))
+    for domain_id in ids[start:] + ids[:start]:
+        if domain_id in _held_domain_locks:
+            continue
+        fd = os.open(LOCK_DIR / f"{domain_id}.lock", os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as err:
+            os.close(fd)
+            if err.errno in (errno.EWOULDBLOCK, errno.EACCES):
+                continue
+            raise
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        _held_domain_locks[domain_id] = fd
+        return domain_id
+    raise RuntimeError(f"no free ROS_DOMAIN_ID in {ids[0]}..{ids[-1]}: every one is held by "
+                       f"another dct_sim session (locks in {LOCK_DIR})")
+
+
+def release_domain_id(domain_id: int) -> None:
+    """Give back an id taken with :func:`pick_free_domain_id` (no error if not held)."""
+    fd = _held_domain_locks.pop(domain_id, None)
+    if fd is not None:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def _ament_environ(env: Mapping[str, str] | None = None) -> Iterator[None]:
+    """``os.environ['AMENT_PREFIX_PATH']`` as :func:`ros_child_env` would set it, meanwhile."""
+    wanted = ros_child_env(env).get("AMENT_PREFIX_PATH")
+    old = os.environ.get("AMENT_PREFIX_PATH")
+    if wanted is None or wanted == old:
+        yield
+        return
+    os.environ["AMENT_PREFIX_PATH"] = wanted
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop("AMENT_PREFIX_PATH", None)
+        else:
+            os.environ["AMENT_PREFIX_PATH"] = old
+
+
+def package_prefix(package: str = PACKAGE, env: Mapping[str, str] | None = None) -> Path:
+    """``ament_index_python.get_package_prefix(package)`` over the child environment's index."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+    with _ament_environ(env):
+        try:
+            return Path(get_package_prefix(package))
+        except (PackageNotFoundError, LookupError, ValueError) as err:
+            raise NodeNotFoundError(
+                f"package {package!r} is not in the ament index "
+                f"(AMENT_PREFIX_PATH={os.environ.get('AMENT_PREFIX_PATH', '')!r}): "
+                f"run ./setup.sh, or source the workspace's install/setup.bash") from err
+
+
+def node_executable(name: str, env: Mapping[str, str] | None = None) -> Path:
+    """The file ``ros2 run dct_sim <name>`` runs: ``<prefix of dct_sim>/lib/dct_sim/<name>``.
+
+    Raises :class:`NodeNotFoundError` (one line, shown by ``dct-sim`` without a traceback) when
+    the package is not in the ament index or the executable is missing.
+    """
+    path = package_prefix(PACKAGE, env) / "lib" / PACKAGE / name
+    if not (path.is_file() and os.access(path, os.X_OK)):
+        raise NodeNotFoundError(f"no executable {name!r} for package {PACKAGE!r} "
+                                f"({path} missing or not executable): run ./setup.sh")
+    return path
+
+
+def _user_error_base() -> type[Exception]:
+    try:
+        from dct_sim.cli import UserError
+        return UserError
+    except ImportError:   # pragma: no cover - cli is part of the package
+        return RuntimeError
+
+
+class NodeNotFoundError(_user_error_base(), LookupError):  # type: ignore[misc]
+    """A package or node executable is not installed. ``str(err)`` is one line."""
+
+    def __init__(self, message: str):
+        super().__init__(message)
+        self.code = 2
