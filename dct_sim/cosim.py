@@ -94,12 +94,9 @@ def simulate(config: SimConfig, engine_model: str | None = None, macro_step_s: f
     plant, actuator = Plant(config), Actuator(config.hydraulics)
     engine, tcu = make_engine(config.engine, engine_model), ReferenceTcu(tcu_params(config))
     clock = RunClock(config, h)
-    series = np.zeros(clock.n_max + 1, dtype=SERIES_DTYPE)
+    rows: list[tuple] = []
     p_state, p_out = plant.initial()
     a_state, e_state, t_state = actuator.initial(p_out.sleeve_position_m), engine.initial(), tcu.initial()
-    n_dof = len(pt.DOF_NAMES_OPEN)
-    angle_cols = [f"angle_{n}_rad" for n in pt.DOF_NAMES_OPEN]
-    speed_cols = [f"speed_{n}_rad_s" for n in pt.DOF_NAMES_OPEN]
     wall0 = last_report = time.perf_counter()
     k = 0
     while True:
@@ -111,25 +108,17 @@ def simulate(config: SimConfig, engine_model: str | None = None, macro_step_s: f
         a_state, a_out = actuator.step(a_state, ActuatorInputs(
             t_k, p_out.sleeve_position_m, cmd.engage_solenoid_on, cmd.release_solenoid_on,
             cmd.supply_pressure_pa), h)
-        row = series[k]
-        row["step"], row["time_s"], row["phase"] = k, t_k, p_out.phase
-        for name in ("sleeve_position_m", "sleeve_velocity_m_s", "sleeve_force_n", "cone_torque_nm",
-                     "chamfer_torque_nm", "sync_torque_nm", "slip_speed_rad_s", "cone_stuck",
-                     "locked", "engine_speed_rad_s", "vehicle_resistance_torque_nm",
-                     "lockup_impulse_nm"):
-            row[name] = getattr(p_out, name)
-        row["crank_angle_rad"] = p_out.engine_crank_angle_rad
-        row["engine_torque_nm"] = e_out.torque_nm
-        for name in ("chamber1_pressure_pa", "chamber2_pressure_pa", "supply_pressure_pa",
-                     "piston_force_n", "force_velocity_gradient_n_s_m", "engage_solenoid_on",
-                     "release_solenoid_on"):
-            row[name] = getattr(a_out, name)
-        row["engage_command"] = cmd.engage_solenoid_on
         q = open_vector(p_out.angle_rad, p_out.locked)
         w = open_vector(p_out.speed_rad_s, p_out.locked)
-        for i in range(n_dof):
-            row[angle_cols[i]] = q[i]
-            row[speed_cols[i]] = w[i]
+        rows.append((k, t_k, p_out.phase, p_out.sleeve_position_m, p_out.sleeve_velocity_m_s,
+                     p_out.sleeve_force_n, p_out.cone_torque_nm, p_out.chamfer_torque_nm,
+                     p_out.sync_torque_nm, p_out.slip_speed_rad_s, p_out.cone_stuck, p_out.locked,
+                     e_out.torque_nm, p_out.engine_speed_rad_s, p_out.engine_crank_angle_rad,
+                     p_out.vehicle_resistance_torque_nm, p_out.lockup_impulse_nm,
+                     a_out.chamber1_pressure_pa, a_out.chamber2_pressure_pa,
+                     a_out.supply_pressure_pa, a_out.piston_force_n,
+                     a_out.force_velocity_gradient_n_s_m, a_out.engage_solenoid_on,
+                     a_out.release_solenoid_on, cmd.engage_solenoid_on, *q.tolist(), *w.tolist()))
         if not (math.isfinite(p_out.sleeve_position_m) and np.all(np.isfinite(w))):
             raise FloatingPointError(
                 f"non-finite plant state at t={t_k:.6f} s in phase {PHASE_NAMES[p_out.phase]} "
@@ -146,7 +135,7 @@ def simulate(config: SimConfig, engine_model: str | None = None, macro_step_s: f
                 last_report = now
                 progress(t_k, k / clock.n_max, int(k / (now - wall0)), PHASE_NAMES[p_out.phase])
     wall = time.perf_counter() - wall0
-    return Result(engine_model, h, wall, series[:k + 1].copy())
+    return Result(engine_model, h, wall, np.array(rows, dtype=SERIES_DTYPE))
 
 
 def _first_time(series: np.ndarray, mask: np.ndarray) -> float | None:

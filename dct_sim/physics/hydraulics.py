@@ -119,6 +119,11 @@ class Actuator:
                 break
         return p
 
+    def _settled(self, p: float, p_src: float, h: float) -> bool:
+        """Would the pressure move by less than 100 Pa over h with the sleeve at rest?"""
+        q = self._flow(self._orifice_k, p_src - p)[0] - self._flow(self._leak_k, p - self.p.exhaust_pressure_pa)[0]
+        return abs(q) * self.p.bulk_modulus_pa / self.p.dead_volume_m3 * h < 100.0
+
     def _advance(self, p1: float, p2: float, x0: float, x1: float, h_total: float,
                  active: tuple) -> tuple[float, float]:
         if h_total <= 0.0:
@@ -127,6 +132,8 @@ class Actuator:
         p_src1 = supply if engage else self.p.exhaust_pressure_pa
         p_src2 = supply if release else self.p.exhaust_pressure_pa
         n = max(1, math.ceil(h_total / self.p.sub_step_s - 1e-9))
+        if n > 1 and x1 == x0 and self._settled(p1, p_src1, h_total) and self._settled(p2, p_src2, h_total):
+            n = 1          # sleeve at rest, chambers at equilibrium: one L-stable step is exact enough
         h = h_total / n
         v = (x1 - x0) / h_total
         a = self.area_m2

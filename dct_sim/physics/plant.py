@@ -168,7 +168,26 @@ class Plant:
         return state, self._outputs(state, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
     def step(self, state: PlantState, inputs: PlantInputs, dt: float):
-        n_sub = max(1, math.ceil(dt / self.max_sub_step_s - 1e-9))
+        """Advance [t, t+dt] with the inputs held. Quiet phases (neutral with the sleeve held,
+        blocking, locked) take the whole step at once, which the exact discretisation allows;
+        if an event (slip zero crossing, breakaway, sleeve release) falls inside, the step is
+        redone in sub-steps of at most ``max_sub_step_s``."""
+        n_fine = max(1, math.ceil(dt / self.max_sub_step_s - 1e-9))
+        if n_fine > 1 and self._quiet(state, inputs):
+            coarse = self._advance(state, inputs, dt, 1)
+            if coarse[0].phase == state.phase and coarse[0].cone_stuck == state.cone_stuck:
+                return coarse
+        return self._advance(state, inputs, dt, n_fine)
+
+    def _quiet(self, state: PlantState, inputs: PlantInputs) -> bool:
+        if state.phase == LOCKED or state.phase == BLOCKING:
+            return True
+        if state.phase == NEUTRAL:
+            sl = self.sp.sleeve
+            return self._force(inputs, 0.0) <= sl.detent_preload_n + sl.seal_drag_coulomb_n
+        return False
+
+    def _advance(self, state: PlantState, inputs: PlantInputs, dt: float, n_sub: int):
         h = dt / n_sub
         q, w = state.angle_rad.copy(), state.speed_rad_s.copy()
         x, v = state.sleeve_position_m, state.sleeve_velocity_m_s

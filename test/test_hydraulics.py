@@ -1,0 +1,89 @@
+"""Actuator (eqs. 1-2, A.1-A.6): delay, steady pressures, flow balance, velocity gradient."""
+import math
+
+import pytest
+
+from dct_sim.config import load_config
+from dct_sim.physics.hydraulics import Actuator, ActuatorInputs
+
+
+@pytest.fixture(scope="module")
+def actuator():
+    return Actuator(load_config().hydraulics)
+
+
+def run(act, t_end, dt=1e-4, x_of_t=lambda t: 0.0, engage_from=0.0):
+    state = act.initial()
+    out = None
+    n = int(round(t_end / dt))
+    for k in range(n + 1):
+        t = k * dt
+        state, out = act.step(state, ActuatorInputs(t, x_of_t(t), t >= engage_from, False), dt)
+    return state, out
+
+
+def test_solenoid_delay(actuator):
+    p = actuator.p
+    _, before = run(actuator, p.solenoid_delay_s - 2e-4)
+    assert before.chamber1_pressure_pa == pytest.approx(p.exhaust_pressure_pa, abs=1.0)
+    assert not before.engage_solenoid_on
+    _, after = run(actuator, p.solenoid_delay_s + 2e-3)
+    assert after.engage_solenoid_on
+    assert after.chamber1_pressure_pa > 0.9 * p.supply_pressure_pa
+
+
+def test_steady_state_balances_orifice_and_leakage(actuator):
+    p = actuator.p
+    _, out = run(actuator, p.solenoid_delay_s + 0.02)
+    p1 = out.chamber1_pressure_pa
+    # orifice inflow equals annular leakage at steady state
+    rho = p.oil_density_kg_m3
+    q_in = p.discharge_coefficient * math.pi * p.orifice_diameter_m ** 2 / 4 * math.sqrt(2 * (p.supply_pressure_pa - p1) / rho)
+    q_leak = p.discharge_coefficient * math.pi * p.piston_diameter_m * p.radial_clearance_m * math.sqrt(2 * (p1 - p.exhaust_pressure_pa) / rho)
+    assert q_in == pytest.approx(q_leak, rel=2e-2)
+    assert p.exhaust_pressure_pa < p1 < p.supply_pressure_pa
+    assert out.piston_force_n == pytest.approx((p1 - out.chamber2_pressure_pa) * actuator.area_m2)
+
+
+def test_moving_piston_lowers_the_driving_pressure(actuator):
+    p = actuator.p
+    t0 = p.solenoid_delay_s + 0.01
+    v = 0.3   # m/s
+    _, still = run(actuator, t0 + 2e-3)
+    _, moving = run(actuator, t0 + 2e-3, x_of_t=lambda t: max(0.0, t - t0) * v)
+    assert moving.chamber1_pressure_pa < still.chamber1_pressure_pa
+    assert moving.chamber2_pressure_pa > still.chamber2_pressure_pa
+    # quasi-steady: the inflow through the orifice supplies A*v (+ leakage)
+    rho = p.oil_density_kg_m3
+    q_in = p.discharge_coefficient * math.pi * p.orifice_diameter_m ** 2 / 4 * math.sqrt(2 * (p.supply_pressure_pa - moving.chamber1_pressure_pa) / rho)
+    assert q_in == pytest.approx(actuator.area_m2 * v, rel=0.1)
+    assert moving.sleeve_velocity_m_s == pytest.approx(v, rel=1e-6)
+    assert moving.force_velocity_gradient_n_s_m < 0
+
+
+def test_velocity_gradient_predicts_the_force_change(actuator):
+    p = actuator.p
+    t0 = p.solenoid_delay_s + 0.01
+    _, a = run(actuator, t0 + 2e-3, x_of_t=lambda t: max(0.0, t - t0) * 0.10)
+    _, b = run(actuator, t0 + 2e-3, x_of_t=lambda t: max(0.0, t - t0) * 0.11)
+    predicted = a.piston_force_n + a.force_velocity_gradient_n_s_m * 0.01
+    assert b.piston_force_n == pytest.approx(predicted, rel=0.02)
+
+
+def test_release_vents_the_chamber(actuator):
+    p = actuator.p
+    state = actuator.initial()
+    dt = 1e-4
+    for k in range(int(0.2 / dt)):
+        t = k * dt
+        state, out = actuator.step(state, ActuatorInputs(t, 0.0, t < 0.1, False), dt)
+    assert out.chamber1_pressure_pa == pytest.approx(p.exhaust_pressure_pa, abs=2e3)
+    assert not out.engage_solenoid_on
+
+
+def test_step_is_pure(actuator):
+    state = actuator.initial()
+    inputs = ActuatorInputs(0.0, 0.0, True, False)
+    a = actuator.step(state, inputs, 1e-4)
+    b = actuator.step(state, inputs, 1e-4)
+    assert a == b
