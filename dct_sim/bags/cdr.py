@@ -94,3 +94,23 @@ def lockstep_tick(data: bytes) -> TickFields:
     except (struct.error, IndexError) as err:
         raise CdrError(str(err)) from None
     return TickFields(p.stamp_ns, p.run_id, p.step, macro, final)
+
+
+class RunStatusFields(NamedTuple):
+    run_id: int
+    step: int
+    sim_time_s: float
+    state: int
+
+
+def run_status(data: bytes) -> RunStatusFields:
+    """The leading fields of a serialized ``dct_interfaces/msg/RunStatus``."""
+    le, max_align = _encapsulation(data)
+    p = stamped_prefix(data)
+    try:
+        off = _align(p.end, 8, max_align)
+        sim_time = _F64[le].unpack_from(data, off)[0]
+        state = data[off + 8]
+    except (struct.error, IndexError) as err:
+        raise CdrError(str(err)) from None
+    return RunStatusFields(p.run_id, p.step, sim_time, state)

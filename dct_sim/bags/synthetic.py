@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import functools
 import math
+import sys
+import time
 from dataclasses import dataclass, field
 from typing import Iterator
 
@@ -230,3 +232,164 @@ def write_synthetic_bag(path, spec: SyntheticSpec | None = None, compression: st
         for topic, data in msgs.items():
             w.write(ids[topic], ns, data)
     return w.close()
+
+
+# -- a synthetic publisher process (a stand-in for sim_clock + the participants) -------------
+def publish_main(argv: list[str] | None = None) -> int:
+    """``python -m dct_sim.bags.synthetic publish ...``: publish a synthetic run over ROS.
+
+    With ``--lockstep`` it acts as the lockstep master: waits for a JOIN from each
+    ``--participant``, then for every step publishes /clock and the tick, the step's four data
+    messages (serialized), and waits for every participant's ACK before the next step; the last
+    tick has ``final`` set; then RunStatus DONE. Without ``--lockstep`` it publishes at
+    ``--rate`` messages/s. Writes what it published (counts per topic, timings) as JSON to
+    ``--report``.
+    """
+    import argparse
+    import json
+    import signal
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    ap = argparse.ArgumentParser(prog="python -m dct_sim.bags.synthetic publish")
+    ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--dt", type=float, default=1e-4)
+    ap.add_argument("--run-id", type=int, default=1)
+    ap.add_argument("--engine", choices=("mean", "harmonic"), default="mean")
+    ap.add_argument("--lockstep", action="store_true")
+    ap.add_argument("--participant", action="append", default=[])
+    ap.add_argument("--rate", type=float, default=0.0, help="free run: messages/s (0 = flat out)")
+    ap.add_argument("--report", help="write a JSON report here")
+    ap.add_argument("--join-timeout", type=float, default=20.0)
+    ap.add_argument("--step-timeout", type=float, default=10.0)
+    ap.add_argument("--no-status", action="store_true", help="do not publish RunStatus")
+    ap.add_argument("--hold", type=float, default=0.5, help="stay up this long at the end (s)")
+    args = ap.parse_args(argv)
+
+    from dct_interfaces.msg import LockstepTick, RunStatus
+    from rosgraph_msgs.msg import Clock
+
+    spec = SyntheticSpec(duration_s=args.steps * args.dt, dt_s=args.dt, run_id=args.run_id,
+                         engine_model=args.engine)
+    # serialize everything up front: the publisher should measure the transport, not rosbags
+    steps = list(synthetic_run(spec))[:args.steps]
+    stop = {"sig": None}
+    signal.signal(signal.SIGTERM, lambda s, f: stop.update(sig=s))
+    signal.signal(signal.SIGINT, lambda s, f: stop.update(sig=s))
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node("synthetic_publisher")
+    data_topics = list(T.LOCKSTEP_DATA_TOPICS)
+    pubs = {t: node.create_publisher(T.message_class(t), t, T.qos_for(t)) for t in data_topics}
+    clock_pub = node.create_publisher(Clock, T.CLOCK, T.qos_for(T.CLOCK))
+    tick_pub = node.create_publisher(LockstepTick, T.LOCKSTEP_TICK, T.qos_for(T.LOCKSTEP_TICK))
+    status_pub = node.create_publisher(RunStatus, T.RUN_STATUS, T.qos_for(T.RUN_STATUS))
+    joined: set[str] = set()
+    acked: dict[str, int] = {}
+
+    from dct_interfaces.msg import LockstepAck
+
+    def on_ack(msg):
+        if msg.kind == 0:
+            joined.add(msg.participant)
+        elif msg.kind == 1 and msg.run_id == args.run_id:
+            acked[msg.participant] = max(acked.get(msg.participant, -1), int(msg.step))
+
+    node.create_subscription(LockstepAck, T.LOCKSTEP_ACK, on_ack, T.qos_for(T.LOCKSTEP_ACK))
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    report = {"published": {t: 0 for t in [T.CLOCK] + data_topics}, "steps": 0,
+              "run_id": args.run_id, "ok": False}
+
+    def status(state, step, reason=""):
+        if args.no_status:
+            return
+        m = RunStatus()
+        m.run_id = args.run_id
+        m.step = step
+        m.sim_time_s = step * args.dt
+        m.state = state
+        m.reason = reason
+        m.participants = sorted(joined)
+        status_pub.publish(m)
+
+    rc = 0
+    try:
+        want = set(args.participant)
+        deadline = time.monotonic() + args.join_timeout
+        if args.lockstep:
+            while not want <= joined and time.monotonic() < deadline and stop["sig"] is None:
+                ex.spin_once(timeout_sec=0.05)
+            if not want <= joined:
+                raise SystemExit(f"participants never joined: {sorted(want - joined)}")
+        else:
+            # free run: wait until every data topic has a subscriber
+            while time.monotonic() < deadline and stop["sig"] is None and not all(
+                    p.get_subscription_count() for p in pubs.values()):
+                ex.spin_once(timeout_sec=0.05)
+            time.sleep(0.5)
+        status(1, 0)
+        period = (len(data_topics) + 1) / args.rate if args.rate > 0 else 0.0
+        t0 = time.perf_counter()
+        next_t = t0
+        for k, (ns, msgs) in enumerate(steps):
+            if stop["sig"] is not None:
+                break
+            final = k == len(steps) - 1
+            clk = Clock()
+            clk.clock.sec, clk.clock.nanosec = divmod(ns, 1_000_000_000)
+            clock_pub.publish(clk)
+            report["published"][T.CLOCK] += 1
+            if args.lockstep:
+                tick = LockstepTick()
+                tick.header.stamp = clk.clock
+                tick.run_id = args.run_id
+                tick.step = k
+                tick.macro_step_s = args.dt
+                tick.final = final
+                tick_pub.publish(tick)
+            for t in data_topics:
+                pubs[t].publish(msgs[t])
+                report["published"][t] += 1
+            report["steps"] = k + 1
+            if args.lockstep:
+                step_deadline = time.monotonic() + args.step_timeout
+                while any(acked.get(p, -1) < k for p in want):
+                    ex.spin_once(timeout_sec=0.01)
+                    if time.monotonic() > step_deadline or stop["sig"] is not None:
+                        raise SystemExit(f"step {k}: no ack from "
+                                         f"{sorted(p for p in want if acked.get(p, -1) < k)}")
+            elif period:
+                next_t += period
+                while time.perf_counter() < next_t:
+                    pass
+        elapsed = time.perf_counter() - t0
+        report["elapsed_s"] = elapsed
+        total = sum(report["published"].values())
+        report["msgs_per_s"] = total / elapsed if elapsed > 0 else 0.0
+        report["steps_per_s"] = report["steps"] / elapsed if elapsed > 0 else 0.0
+        report["ok"] = report["steps"] == len(steps)
+        status(2, max(0, report["steps"] - 1), "synthetic run complete")
+        end = time.monotonic() + args.hold
+        while time.monotonic() < end and stop["sig"] is None:
+            ex.spin_once(timeout_sec=0.05)
+    except SystemExit as err:
+        report["error"] = str(err)
+        print(f"synthetic publisher: {err}", file=sys.stderr)
+        rc = 1
+    finally:
+        if args.report:
+            with open(args.report, "w") as fh:
+                json.dump(report, fh, indent=1)
+        node.destroy_node()
+        rclpy.shutdown()
+    return rc
+
+
+if __name__ == "__main__":
+    import sys as _sys
+    if len(_sys.argv) > 1 and _sys.argv[1] == "publish":
+        _sys.exit(publish_main(_sys.argv[2:]))
+    print("usage: python -m dct_sim.bags.synthetic publish [--help]", file=_sys.stderr)
+    _sys.exit(2)
