@@ -16,6 +16,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "doctor": ("dct_sim.doctor", "check the installation: rclpy, rmw, messages, ament index, DDS scope"),
     "reference": ("dct_sim.reference", "run the paper's scenario in one process (no ROS): timeseries.npz + summary.json"),
     "fft": ("dct_sim.analysis.fft", "spectra of the sleeve relative vibration (sync/indexing windows) and their peaks"),
+    "plot": ("dct_sim.analysis.plots", "the paper's figures (Figs. 6-14) from a bag as PNGs, optionally two runs overlaid"),
+    "replay": ("dct_sim.nodes.replay", "publish a recorded bag on its topics with /clock from the recorded stamps"),
 }
 
 

@@ -1,0 +1,245 @@
+"""Replay a rosbag2 MCAP bag: the `replay` node and `dct-sim replay BAG`.
+
+    dct-sim replay bags/run1 [--rate R] [--loop] [--topics T ...]
+    ros2 run dct_sim replay --ros-args -p bag_path:=bags/run1 -p rate:=0.1
+
+Every recorded message is published serialized (no decode/re-encode) on its original topic with
+its original type and the QoS it was recorded with (``offered_qos_profiles``; the project's
+profile if the bag has none). ``/clock`` is published from the recorded log times (the stamps,
+for bags from our recorder; the receive times for other rosbag2 bags): whenever the log time
+advances, before the messages of that time, so a node with ``use_sim_time`` sees each message
+at its recorded time. A ``/clock`` topic in the bag is then not replayed (it would repeat);
+with ``--no-clock`` (``publish_clock:=false``) the recorded one is replayed as it is.
+
+Pacing: message i is published at wall time start + (log_i - log_0) / rate. ``--rate 0`` means
+as fast as possible; subscribers with keep_last 100 queues may then drop messages. Bags from
+other tools work when their types are importable here (same message packages installed).
+"""
+from __future__ import annotations
+
+import signal
+import sys
+import time
+
+from dct_sim import topics as T
+
+
+class ReplayError(Exception):
+    pass
+
+
+def _profile(rec) -> object:
+    if rec.offered_qos_profiles:
+        spec = rec.offered_qos_profiles[0]
+        if spec.history == "keep_last" and spec.depth <= 0:
+            spec = T.QosSpec(spec.reliability, spec.durability, "keep_last", T.DATA_DEPTH)
+        return spec.to_profile()
+    return T.qos_for(rec.name)
+
+
+class Replayer:
+    def __init__(self, node, bag_path: str, rate: float = 1.0, loop: bool = False,
+                 topics: list[str] | None = None, publish_clock: bool = True):
+        from dct_sim.bags.reader import BagReadError, BagReader
+        self.node = node
+        self.log = node.get_logger()
+        if rate < 0:
+            raise ReplayError("rate must be >= 0 (0 = as fast as possible)")
+        try:
+            self.reader = BagReader(bag_path)
+            recs = self.reader.topics()
+        except BagReadError as err:
+            raise ReplayError(str(err)) from None
+        if topics:
+            unknown = [t for t in topics if t not in recs]
+            if unknown:
+                raise ReplayError(f"not in the bag: {', '.join(unknown)} "
+                                  f"(bag has {', '.join(sorted(recs))})")
+            recs = {t: recs[t] for t in topics}
+        self.rate = rate
+        self.loop = loop
+        self.publish_clock = publish_clock
+        self.pubs = {}
+        skipped = []
+        for name, rec in recs.items():
+            if publish_clock and name == T.CLOCK:
+                continue
+            if rec.message_encoding != "cdr":
+                skipped.append(f"{name} (encoding {rec.message_encoding})")
+                continue
+            try:
+                cls = T.message_class(rec.type)
+            except (ImportError, AttributeError, ValueError):
+                skipped.append(f"{name} (type {rec.type} not installed)")
+                continue
+            self.pubs[name] = node.create_publisher(cls, name, _profile(rec))
+        for s in skipped:
+            self.log.warning(f"not replayed: {s}")
+        if not self.pubs:
+            raise ReplayError("nothing to replay" + (f": {'; '.join(skipped)}" if skipped else ""))
+        self.clock_pub = None
+        if publish_clock:
+            from rosgraph_msgs.msg import Clock
+            self._clock_cls = Clock
+            self.clock_pub = node.create_publisher(Clock, T.CLOCK, T.qos_for(T.CLOCK))
+        self.published = {t: 0 for t in self.pubs}
+        self.clock_published = 0
+
+    def wait_for_subscribers(self, timeout_s: float, stop) -> bool:
+        """Wait until every publisher has a subscriber (or timeout); True if they all have."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end and not stop():
+            if all(p.get_subscription_count() > 0 for p in self.pubs.values()):
+                time.sleep(0.2)   # let the matching settle on both sides
+                return True
+            time.sleep(0.02)
+        return False
+
+    def _clock(self, ns: int) -> None:
+        msg = self._clock_cls()
+        msg.clock.sec, msg.clock.nanosec = divmod(ns, 1_000_000_000)
+        self.clock_pub.publish(msg)
+        self.clock_published += 1
+
+    def play_once(self, stop) -> bool:
+        """Publish the bag once; False if stopped."""
+        start_wall = time.monotonic()
+        first = None
+        last_clock = None
+        for m in self.reader.messages(list(self.pubs)):
+            if stop():
+                return False
+            if first is None:
+                first = m.log_time_ns
+            if self.rate > 0:
+                due = start_wall + (m.log_time_ns - first) * 1e-9 / self.rate
+                while True:
+                    wait = due - time.monotonic()
+                    if wait <= 0 or stop():
+                        break
+                    time.sleep(min(wait, 0.05))
+                if stop():
+                    return False
+            if self.clock_pub is not None and (last_clock is None or m.log_time_ns > last_clock):
+                self._clock(m.log_time_ns)
+                last_clock = m.log_time_ns
+            self.pubs[m.topic].publish(m.data)
+            self.published[m.topic] += 1
+        if self.reader.truncated:
+            self.log.warning(f"bag was cut short ({self.reader.truncation_reason}); "
+                             "replayed every complete chunk")
+        return True
+
+    def run(self, stop) -> None:
+        while not stop():
+            if not self.play_once(stop) or not self.loop:
+                break
+
+
+def _install_signals(stop: dict):
+    def handler(signum, _frame):
+        stop["sig"] = signum
+    return {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+
+
+def replay(bag: str, rate: float = 1.0, loop: bool = False, topics: list[str] | None = None,
+           publish_clock: bool = True, wait_subscribers_s: float = 0.0, args=None,
+           node_name: str = "replay") -> dict:
+    """Run a replay in this process (initialises and shuts down rclpy). Returns counts."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    stop = {"sig": None}
+    old = _install_signals(stop)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    try:
+        node = rclpy.create_node(node_name)
+        rp = Replayer(node, bag, rate, loop, topics, publish_clock)
+        is_stopped = lambda: stop["sig"] is not None  # noqa: E731
+        if wait_subscribers_s > 0 and not rp.wait_for_subscribers(wait_subscribers_s, is_stopped):
+            node.get_logger().warning("not every topic has a subscriber; replaying anyway")
+        rp.run(is_stopped)
+        time.sleep(0.2 if not is_stopped() else 0.0)   # let the last samples go out
+        return {"published": rp.published, "clock": rp.clock_published,
+                "stopped": is_stopped()}
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+# -- dct-sim replay ---------------------------------------------------------------------------
+def add_arguments(parser) -> None:
+    parser.add_argument("bag", help="bag directory (or .mcap file)")
+    parser.add_argument("--rate", type=float, default=1.0,
+                        help="playback rate relative to recorded time (default 1; 0 = flat out)")
+    parser.add_argument("--loop", action="store_true", help="start again at the end")
+    parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="replay only these topics")
+    parser.add_argument("--no-clock", action="store_true",
+                        help="do not publish /clock from the stamps (replay a recorded /clock)")
+    parser.add_argument("--wait-subscribers", type=float, default=0.0, metavar="S",
+                        help="wait up to S seconds for a subscriber on every topic first")
+
+
+def run(args) -> int:
+    from dct_sim.cli import UserError
+    try:
+        res = replay(args.bag, rate=args.rate, loop=args.loop, topics=args.topics,
+                     publish_clock=not args.no_clock, wait_subscribers_s=args.wait_subscribers)
+    except ReplayError as err:
+        raise UserError(str(err)) from None
+    total = sum(res["published"].values())
+    print(f"replayed {total} messages on {len(res['published'])} topics"
+          + (f", {res['clock']} /clock" if res["clock"] else "")
+          + (" (stopped)" if res["stopped"] else ""))
+    return 130 if res["stopped"] else 0
+
+
+# -- ros2 run dct_sim replay --------------------------------------------------------------------
+def main(argv: list[str] | None = None) -> int:
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    from dct_sim.cli import default_ros_environment
+    default_ros_environment()
+    argv = list(sys.argv if argv is None else argv)
+    stop = {"sig": None}
+    old = _install_signals(stop)
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    try:
+        node = rclpy.create_node("replay")
+        p = node.declare_parameter
+        bag = str(p("bag_path", "").value)
+        if not bag:
+            print("replay: error: parameter bag_path is required", file=sys.stderr)
+            return 2
+        topics = [str(t) for t in p("topics", [""]).value if str(t)]
+        try:
+            rp = Replayer(node, bag, float(p("rate", 1.0).value), bool(p("loop", False).value),
+                          topics or None, bool(p("publish_clock", True).value))
+        except ReplayError as err:
+            print(f"replay: error: {err}", file=sys.stderr)
+            return 2
+        is_stopped = lambda: stop["sig"] is not None  # noqa: E731
+        wait = float(p("wait_subscribers_s", 0.0).value)
+        if wait > 0:
+            rp.wait_for_subscribers(wait, is_stopped)
+        rp.run(is_stopped)
+        return 0
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
