@@ -17,7 +17,7 @@ import dataclasses
 import math
 
 import numpy as np
-from scipy.linalg import expm
+from scipy.linalg import expm, null_space
 
 from dct_sim.physics import powertrain as pt
 from dct_sim.physics import synchroniser as sy
@@ -139,6 +139,13 @@ class Plant:
             self._disc[key] = d
         return d
 
+    def _initial_engine_torque_nm(self) -> float:
+        from dct_sim.physics.engine import EngineInputs, make_engine
+        sc = self.cfg.scenario
+        engine = make_engine(self.cfg.engine, "mean")       # the cycle mean for either model
+        w0 = float(pt.rigid_speeds(self.ptp, sc.initial_wheel_speed_rad_s, locked=False)[pt.ENGINE])
+        return engine.step(engine.initial(), EngineInputs(w0, 0.0, sc.throttle), 0.0)[1].torque_nm
+
     def _force(self, inputs: PlantInputs, v: float) -> float:
         return inputs.piston_force_n + inputs.force_velocity_gradient_n_s_m * (v - inputs.force_velocity_m_s)
 
@@ -159,10 +166,19 @@ class Plant:
 
     # --- interface -----------------------------------------------------------------------
     def initial(self):
+        """Steady running at the scenario's speeds: every shaft wound up by the torque it carries
+        (engine torque at t=0 against inertia, drag and road load), so the run starts without
+        a start-up shuffle transient."""
         sc = self.cfg.scenario
         w = np.asarray(pt.rigid_speeds(self.ptp, sc.initial_wheel_speed_rad_s, locked=False), float)
-        q = np.zeros_like(w)
-        q[pt.ENGINE] = sc.initial_crank_angle_rad
+        u = np.zeros_like(w)
+        u[pt.ENGINE] = self._initial_engine_torque_nm()
+        u[pt.VEHICLE] = -resistance_torque_nm(self.vp, w[pt.VEHICLE])
+        f = u - self.C @ w
+        N = null_space(self.K)
+        a = np.linalg.solve(N.T @ self.J @ N, N.T @ f)      # rigid-body accelerations
+        q = np.linalg.lstsq(self.K, f - self.J @ N @ a, rcond=None)[0]
+        q += w * ((sc.initial_crank_angle_rad - q[pt.ENGINE]) / w[pt.ENGINE])  # rigid shift: engine angle = crank angle
         state = PlantState(0.0, q, w, 0.0, 0.0, NEUTRAL, False, False, 1, 0.0,
                            self.sp.chamfer.hub_initial_offset_rad, 0.0)
         return state, self._outputs(state, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
