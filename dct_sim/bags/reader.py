@@ -9,6 +9,7 @@ then sets :attr:`BagReader.truncated`. :meth:`BagReader.decoded` decodes with
 from __future__ import annotations
 
 import os
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Iterator
@@ -76,6 +77,7 @@ class BagReader:
             raise BagReadError(f"{missing[0]}: listed in metadata.yaml but missing")
         self.files: list[Path] = files
         self.truncated = False
+        self.truncation_reason = ""
         self._topics: dict[str, TopicRecord] | None = None
 
     # -- topics -----------------------------------------------------------------------------
@@ -121,7 +123,7 @@ class BagReader:
                             if topics is not None and ch.topic not in topics:
                                 continue
                             yield ch, schemas.get(ch.schema_id), rec
-                except (McapError, EOFError, ValueError, OSError) as err:
+                except (McapError, EOFError, ValueError, OSError, struct.error) as err:
                     # a file cut short by a crash: everything before the cut has been yielded
                     self.truncated = True
                     self.truncation_reason = f"{path.name}: {err}"
