@@ -266,6 +266,9 @@ def publish_main(argv: list[str] | None = None) -> int:
     ap.add_argument("--step-timeout", type=float, default=10.0)
     ap.add_argument("--no-status", action="store_true", help="do not publish RunStatus")
     ap.add_argument("--hold", type=float, default=0.5, help="stay up this long at the end (s)")
+    ap.add_argument("--pregenerate", action="store_true",
+                    help="serialize every step before publishing (benchmarks: measure only "
+                         "the transport); default: serialize each step as it is published")
     args = ap.parse_args(argv)
 
     from dct_interfaces.msg import LockstepTick, RunStatus
@@ -273,8 +276,8 @@ def publish_main(argv: list[str] | None = None) -> int:
 
     spec = SyntheticSpec(duration_s=args.steps * args.dt, dt_s=args.dt, run_id=args.run_id,
                          engine_model=args.engine)
-    # serialize everything up front: the publisher should measure the transport, not rosbags
-    steps = list(synthetic_run(spec))[:args.steps]
+    # --pregenerate: serialize everything up front, so that only the transport is measured
+    steps = list(synthetic_run(spec))[:args.steps] if args.pregenerate else synthetic_run(spec)
     stop = {"sig": None}
     signal.signal(signal.SIGTERM, lambda s, f: stop.update(sig=s))
     signal.signal(signal.SIGINT, lambda s, f: stop.update(sig=s))
@@ -336,7 +339,7 @@ def publish_main(argv: list[str] | None = None) -> int:
         for k, (ns, msgs) in enumerate(steps):
             if stop["sig"] is not None:
                 break
-            final = k == len(steps) - 1
+            final = k == args.steps - 1
             clk = Clock()
             clk.clock.sec, clk.clock.nanosec = divmod(ns, 1_000_000_000)
             clock_pub.publish(clk)
@@ -369,7 +372,7 @@ def publish_main(argv: list[str] | None = None) -> int:
         total = sum(report["published"].values())
         report["msgs_per_s"] = total / elapsed if elapsed > 0 else 0.0
         report["steps_per_s"] = report["steps"] / elapsed if elapsed > 0 else 0.0
-        report["ok"] = report["steps"] == len(steps)
+        report["ok"] = report["steps"] == args.steps
         status(2, max(0, report["steps"] - 1), "synthetic run complete")
         end = time.monotonic() + args.hold
         while time.monotonic() < end and stop["sig"] is None:
