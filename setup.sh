@@ -63,17 +63,20 @@ fail() {
     exit 1
 }
 
-# run LOGNAME CMD...: run CMD with its output in build/setup-logs/LOGNAME.log; fail on error.
+# run LOGNAME WHAT CMD...: run CMD (described as WHAT) with its output in
+# build/setup-logs/LOGNAME.log; on error fail with the most telling line of that log.
 run() {
-    local log="$LOGS/$1.log"; shift
+    local log="$LOGS/$1.log" what=$2; shift 2
     mkdir -p "$LOGS"
     local rc=0
     "$@" >"$log" 2>&1 || rc=$?
     if [ "$rc" != 0 ]; then
-        local last
-        last=$(grep -v "is ignored: it is neither a file nor a directory" "$log" \
-               | grep -v '^[[:space:]]*$' | tail -n 1 | cut -c1-200)
-        fail "'$*' exited with $rc${last:+: $last}" "$log"
+        local hint
+        hint=$(grep -v "is ignored: it is neither a file nor a directory" "$log" \
+               | grep -E '([A-Za-z]+(Error|Exception)\b|error:|ERROR|CMake Error)' | tail -n 1 \
+               | sed 's/^[[:space:]]*//' | cut -c1-200 || true)
+        [ -n "$hint" ] || hint=$(grep -v '^[[:space:]]*$' "$log" | tail -n 1 | cut -c1-200 || true)
+        fail "$what exited with $rc${hint:+: $hint}" "$log"
     fi
 }
 
@@ -136,7 +139,7 @@ if [ -e "$VENV" ]; then
     esac
     done_step "kept .venv (Python $VENV_VER)"
 else
-    run venv "$PY" -m venv "$VENV"
+    run venv "python -m venv" "$PY" -m venv "$VENV"
     done_step "created .venv"
 fi
 
@@ -146,7 +149,7 @@ WHEELS_HASH=$( { inputs_hash requirements.txt; "$VPY" -c 'import sys; print(sys.
 if stamp_ok wheels "$WHEELS_HASH"; then
     done_step "up to date"
 else
-    run wheels "$VPY" -m pip install -r requirements.txt
+    run wheels "pip install -r requirements.txt" "$VPY" -m pip install -r requirements.txt
     stamp_set wheels "$WHEELS_HASH"
     done_step "installed requirements.txt"
 fi
@@ -166,10 +169,10 @@ else
                -DBUILD_TESTING=OFF -DCMAKE_BUILD_TYPE=Release)
     # the generator is fixed by the first configure; naming another one later is an error
     [ -f "$IFACE_BUILD/CMakeCache.txt" ] || CONFIGURE+=(-G "$GENERATOR")
-    run dct_interfaces-configure "${CONFIGURE[@]}"
-    run dct_interfaces-build "${CMAKE_ENV[@]}" cmake --build "$IFACE_BUILD" -j "$(nproc 2>/dev/null || echo 2)"
-    run dct_interfaces-install "${CMAKE_ENV[@]}" cmake --install "$IFACE_BUILD"
-    run dct_interfaces-import env -u AMENT_PREFIX_PATH "$VPY" -c 'import dct_interfaces.msg'
+    run dct_interfaces-configure "cmake configure" "${CONFIGURE[@]}"
+    run dct_interfaces-build "cmake --build" "${CMAKE_ENV[@]}" cmake --build "$IFACE_BUILD" -j "$(nproc 2>/dev/null || echo 2)"
+    run dct_interfaces-install "cmake --install" "${CMAKE_ENV[@]}" cmake --install "$IFACE_BUILD"
+    run dct_interfaces-import "import dct_interfaces.msg" env -u AMENT_PREFIX_PATH "$VPY" -c 'import dct_interfaces.msg'
     stamp_set dct_interfaces "$IFACE_HASH"
     done_step "built and installed into .venv ($(ls dct_interfaces/msg/*.msg | wc -l) messages)"
 fi
@@ -184,7 +187,7 @@ else
     # --use-pep517: without it pip falls back to `setup.py develop`, which follows setup.cfg
     # (meant for colcon) and puts the console scripts in lib/dct_sim instead of .venv/bin.
     # --no-build-isolation: build with the pinned setuptools/wheel, no index access.
-    run dct_sim "$VPY" -m pip install --use-pep517 --no-build-isolation --no-deps -e .
+    run dct_sim "pip install -e ." "$VPY" -m pip install --use-pep517 --no-build-isolation --no-deps -e .
     [ -x "$VENV/bin/dct-sim" ] || fail "pip install -e . did not create .venv/bin/dct-sim" "$LOGS/dct_sim.log"
     stamp_set dct_sim "$SIM_HASH"
     done_step "installed (editable)"
@@ -241,7 +244,7 @@ if not manifest.exists() or manifest.read_text() != text:
     manifest.write_text(text)
 print(f"{len(wanted)} {changed}")
 '
-run data-files "$VPY" -c "$DATA_SCRIPT" "$ROOT" "$VENV" "$STAMPS/data_files.txt"
+run data-files "installing data files" "$VPY" -c "$DATA_SCRIPT" "$ROOT" "$VENV" "$STAMPS/data_files.txt"
 read -r DATA_TOTAL DATA_CHANGED < <(tail -n 1 "$LOGS/data-files.log")
 if [ "$DATA_CHANGED" = 0 ]; then
     done_step "$DATA_TOTAL files up to date"
@@ -251,7 +254,7 @@ fi
 
 # ---------------------------------------------------------------------------------------------
 begin check
-run doctor "$VENV/bin/dct-sim" doctor
+run doctor "dct-sim doctor" "$VENV/bin/dct-sim" doctor
 done_step "dct-sim doctor: no check failed"
 
 say "setup.sh: done. Next: .venv/bin/dct-sim --help, or .venv/bin/python -m pytest"
