@@ -127,31 +127,35 @@ def _freq_of(item: Any) -> float | None:
 
 def eigen_modes(config_path: str | None = None, locked: bool = False
                 ) -> tuple[list[tuple[str, float]], str]:
-    """[(name, freq_hz)] of the powertrain and where they came from."""
+    """[(name, damped freq_hz)] of the powertrain, and where they came from.
+
+    Names follow the paper's Table 2 numbering: rigid-body modes first (mode 1, 2 open).
+    """
     try:
-        from dct_sim.analysis import eigen  # written by the eigen-analysis work
-        from dct_sim.config import load_config
-        cfg = load_config(config_path)
-        last: Exception | None = None
-        modes = None
-        for params in (cfg, getattr(cfg, "powertrain", None)):
-            if params is None:
-                continue
-            try:
-                modes = eigen.damped_modes(eigen.build_matrices(params, locked))
-                break
-            except Exception as err:  # noqa: BLE001 - try the next parameter form
-                last = err
-        if modes is None:
-            raise last or RuntimeError("no parameters")
-        freqs = [f for f in (_freq_of(m) for m in modes) if f is not None]
-        freqs.sort()
-        out = [(f"mode {i + 1}", f) for i, f in enumerate(freqs)]
-        return out, f"dct_sim.analysis.eigen ({'closed' if locked else 'open'} synchroniser)"
+        from dct_sim.analysis import eigen  # the eigen-analysis (dct-sim eigen)
+        if hasattr(eigen, "load_powertrain"):
+            params, src = eigen.load_powertrain(config_path)
+        else:
+            from dct_sim.config import load_config
+            cfg = load_config(config_path)
+            params, src = cfg.powertrain, cfg.source
+        res = eigen.damped_modes(eigen.build_matrices(params, locked))
+        if isinstance(res, dict):
+            n_rb = int(res.get("rigid_body_modes", 0))
+            items = list(res.get("modes", []))
+        else:
+            n_rb, items = 0, list(res)
+        freqs = sorted(f for f in (_freq_of(m) for m in items) if f is not None)
+        out = [(f"mode {n_rb + i + 1}", f) for i, f in enumerate(freqs) if f > 0]
+        if not out:
+            raise RuntimeError("no oscillating modes")
+        return out, (f"dct_sim.analysis.eigen, {'closed' if locked else 'open'} synchroniser "
+                     f"({src})")
     except Exception as err:  # noqa: BLE001
         note = (f"eigen-modes not available from dct_sim.analysis.eigen ({type(err).__name__}: "
                 f"{err}); using the paper's Table 2 (open synchroniser) instead")
-        return [(f"mode {i + 1}", float(f)) for i, f in enumerate(PAPER_TABLE2_OPEN_HZ)], note
+        return [(f"mode {i + 1}", float(f)) for i, f in enumerate(PAPER_TABLE2_OPEN_HZ)
+                if f > 0], note
 
 
 def engine_cylinders(config_path: str | None = None) -> int:

@@ -42,7 +42,10 @@ def _label(series, i: int) -> str:
 def _mark_phases(ax, series, label: bool = True) -> None:
     changes = series.phase_changes()[1:]
     ymax = ax.get_ylim()[1]
+    lo, hi = ax.get_xlim()
     for t, p in changes:
+        if not lo <= t * 1e3 <= hi:
+            continue
         ax.axvline(t * 1e3, color="0.5", lw=0.7, ls=":", zorder=0)
         if label:
             ax.text(t * 1e3, ymax, " " + PHASE_SHORT.get(p, str(p)), rotation=90, va="top",
