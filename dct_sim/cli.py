@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "fft": ("dct_sim.analysis.fft", "spectra of the sleeve relative vibration (sync/indexing windows) and their peaks"),
     "plot": ("dct_sim.analysis.plots", "the paper's figures (Figs. 6-14) from a bag as PNGs, optionally two runs overlaid"),
     "replay": ("dct_sim.nodes.replay", "publish a recorded bag on its topics with /clock from the recorded stamps"),
+    "eigen": ("dct_sim.analysis.eigen", "damped natural frequencies and damping ratios vs the paper's Table 2"),
 }
 
 
