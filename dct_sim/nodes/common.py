@@ -1,0 +1,409 @@
+"""What every dct_sim node shares: start-up and clean shutdown, a lean single-threaded spin
+loop, and the lockstep participant protocol (docs/ARCHITECTURE.md, docs/NODES.md).
+
+Lockstep, from a participant's side (``LockstepNode``):
+
+* while idle (no tick for ``JOIN_PERIOD_S``), announce yourself: ``LockstepAck`` kind JOIN with
+  ``participant`` = role and ``lockstep`` = true, every ``JOIN_PERIOD_S``; the same message is
+  the heartbeat of a participant that is waiting inside a run;
+* on ``LockstepTick`` (run r, step k): a new ``run_id`` starts a new run from the initial state
+  (only at k = 0; a run first seen at a later step is ignored); then ``begin_step`` (the plant
+  publishes its state at t_k here), then wait until every input of step k (messages stamped
+  run r, step k) is there, ``compute`` (publish the outputs of step k) and acknowledge with
+  kind ACK. Inputs that arrive before their tick are kept (at most ``PENDING_LIMIT`` per topic);
+  inputs of another run or step are ignored and counted (``rejected``).
+* a tick with ``final`` set: compute and acknowledge it as usual, then reset and go back to
+  idle. A final tick that repeats the step just acknowledged (the master learnt only after
+  step k that it was the last one) is acknowledged again without recomputing.
+* a ``RunStatus`` DONE or FAILED for the current run ends it too (reset, idle).
+
+The spin loop (``Spinner``) waits on one rcl wait set with the node's subscriptions, services
+and the SIGINT/SIGTERM guard condition and calls the callbacks itself: no executor, no
+callback groups, no per-step allocation in Python beyond the messages rclpy creates, no
+logging per step. Parameter services keep working (``ros2 param get``).
+"""
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import time
+from typing import Callable
+
+JOIN_PERIOD_S = 0.2
+PENDING_LIMIT = 8
+DISCOVERY_RANGE_VAR = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+
+ROLES = ("engine", "actuator", "plant", "tcu", "recorder")
+
+
+class Terminated(Exception):
+    """SIGTERM arrived (raised from the Python-level handler)."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
+def set_stamp(header, t_s: float) -> None:
+    ns = int(round(t_s * 1e9))
+    header.stamp.sec, header.stamp.nanosec = divmod(ns, 1_000_000_000)
+
+
+# --------------------------------------------------------------------------- spinning
+
+class Spinner:
+    """Single-threaded spin over one node's subscriptions and services (no executor)."""
+
+    def __init__(self, node):
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        from rclpy.signals import SignalHandlerGuardCondition
+        self._rclpy = _rclpy
+        self.node = node
+        self.context = node.context
+        self._gc = SignalHandlerGuardCondition(node.context)
+        self._n = None
+        self.refresh()
+
+    def refresh(self) -> None:
+        """Re-read the node's entities (call after creating or destroying one)."""
+        subs = list(self.node.subscriptions)
+        srvs = list(self.node.services)
+        self._subs = [(s.handle, s.msg_type, s.callback) for s in subs]
+        self._sub_handles = [s.handle for s in subs]
+        self._srvs = srvs
+        self._srv_handles = [s.handle for s in srvs]
+        self._ws = self._rclpy.WaitSet(len(subs), 1, 0, 0, len(srvs), 0, self.context.handle)
+
+    def spin_once(self, timeout_s: float) -> None:
+        ws = self._ws
+        ws.clear_entities()
+        for h in self._sub_handles:
+            ws.add_subscription(h)
+        for h in self._srv_handles:
+            ws.add_service(h)
+        ws.add_guard_condition(self._gc.handle)
+        ws.wait(int(timeout_s * 1e9) if timeout_s >= 0 else -1)
+        for h, msg_type, callback in self._subs:
+            while True:
+                got = h.take_message(msg_type, False)
+                if got is None:
+                    break
+                callback(got[0])
+        if self._srvs and ws.get_ready_entities("service"):
+            self._serve()
+        if not self.context.ok():
+            from rclpy.executors import ExternalShutdownException
+            raise ExternalShutdownException()
+
+    def _serve(self) -> None:
+        for srv in self._srvs:
+            while True:
+                request, header = srv.handle.service_take_request(srv.srv_type.Request)
+                if header is None:
+                    break
+                response = srv.callback(request, srv.srv_type.Response())
+                srv.send_response(response, header)
+
+    def destroy(self) -> None:
+        try:
+            self._gc.destroy()
+        except Exception:   # noqa: BLE001 - already gone at shutdown
+            pass
+
+
+# --------------------------------------------------------------------------- start-up
+
+def _sigint(signum, frame):
+    raise KeyboardInterrupt()
+
+
+def main_entry(factory: Callable, argv: list[str] | None = None, name: str = "",
+               own_signals: bool = False) -> int:
+    """``main()`` of a node: environment, signals, rclpy init, construct, spin, clean exit.
+
+    ``factory()`` returns an object with ``spin()`` (which returns an exit code or None),
+    ``destroy_node()`` and ``get_name()``. Configuration errors end with one line and exit 2;
+    SIGINT/SIGTERM end with exit 0 (or the node's own code) within a few hundred ms, no
+    traceback.
+
+    ``own_signals``: SIGINT/SIGTERM are handled in Python only (KeyboardInterrupt /
+    :class:`Terminated` raised in the main thread when a wait returns), not by rclpy, so that the
+    node can still publish before it goes (sim_clock: its waits are short)."""
+    os.environ.setdefault(DISCOVERY_RANGE_VAR, "LOCALHOST")
+    if not os.environ.get(DISCOVERY_RANGE_VAR):
+        os.environ[DISCOVERY_RANGE_VAR] = "LOCALHOST"
+    # before rclpy.init: rclpy's own handler chains to this one, so SIGTERM also interrupts
+    # pure Python work (e.g. a long physics step) at once.
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    if own_signals:
+        signal.signal(signal.SIGINT, _sigint)
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    from rclpy.executors import ExternalShutdownException
+    from dct_sim.schema import ConfigError
+    label = name or "dct_sim node"
+    node = None
+    code = 0
+    try:
+        rclpy.init(args=sys.argv if argv is None else argv,
+                   signal_handler_options=SignalHandlerOptions.NO if own_signals
+                   else SignalHandlerOptions.ALL)
+        node = factory()
+        label = node.get_name()
+        code = node.spin() or 0
+    except ConfigError as err:
+        print(f"{label}: error: {err}", file=sys.stderr, flush=True)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException, Terminated):
+        code = getattr(node, "interrupted_code", 0) if node is not None else 0
+    except Exception as err:  # noqa: BLE001
+        from rclpy.utilities import ok
+        try:
+            still_ok = ok()
+        except Exception:      # noqa: BLE001
+            still_ok = False
+        if still_ok:
+            raise
+        # the context was shut down by a signal while we were in the middle of something
+        code = 0 if not isinstance(err, ConfigError) else 2
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        if node is not None:
+            try:
+                node.destroy_node()
+            except Exception:  # noqa: BLE001
+                pass
+        try:
+            rclpy.try_shutdown()
+        except Exception:      # noqa: BLE001
+            pass
+    return int(code)
+
+
+def use_sim_time(node) -> None:
+    """``use_sim_time`` true unless the user set it."""
+    from rclpy.parameter import Parameter
+    if "use_sim_time" not in getattr(node, "_parameter_overrides", {}):
+        node.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+
+
+# --------------------------------------------------------------------------- participants
+
+def _node_base():
+    from rclpy.node import Node
+    return Node
+
+
+class LockstepNode(_node_base()):  # type: ignore[misc]
+    """A lockstep participant. Subclasses set ``role``, call ``add_input`` for every input
+    topic and implement ``reset``, ``compute`` and optionally ``begin_step``."""
+
+    role = ""
+
+    def __init__(self, node_name: str, sections: tuple[str, ...] = (), extra_params=()):
+        super().__init__(node_name)
+        from dct_interfaces.msg import LockstepAck, LockstepTick, RunStatus
+        from dct_sim import topics
+        from dct_sim.ros_params import declare_config, node_parameter
+        self._topics = topics
+        self.physics = node_parameter(self, "physics", True, "true or false",
+                                      description="false: skip the physics (benchmarks only)")
+        self.config = declare_config(self, sections, extra=("physics", *extra_params)) \
+            if sections else None
+        use_sim_time(self)
+        self._ack_msg = LockstepAck()
+        self._ack_msg.participant = self.role
+        self._ack_msg.lockstep = True
+        self._ack_pub = self.create_publisher(LockstepAck, topics.LOCKSTEP_ACK,
+                                              topics.qos_for(topics.LOCKSTEP_ACK))
+        self._ack_publish = self._ack_pub.handle.publish
+        self.create_subscription(LockstepTick, topics.LOCKSTEP_TICK, self._on_tick,
+                                 topics.qos_for(topics.LOCKSTEP_TICK))
+        self.create_subscription(RunStatus, topics.RUN_STATUS, self._on_status,
+                                 topics.qos_for(topics.RUN_STATUS))
+        self._required: list[str] = []
+        self._pending: dict[str, dict] = {}
+        self.have: dict[str, object] = {}
+        self.run_id: int | None = None       # current (or last) run
+        self.running = False
+        self.k = -1
+        self.h = 0.0
+        self.t_k = 0.0
+        self.final = False
+        self.done = True
+        self.rejected = 0
+        self.run_participants: dict[int, tuple[str, ...]] = {}
+        self._ended_runs: list[int] = []
+        self._last_tick = 0.0
+        self._last_join = 0.0
+        self._spinner: Spinner | None = None
+
+    # -- inputs --------------------------------------------------------------------------
+    def add_input(self, topic: str, msg_type, required: bool = True, callback=None):
+        """Subscribe an input topic whose messages carry ``run_id`` and ``step``."""
+        self._pending[topic] = {}
+        if required:
+            self._required.append(topic)
+        handler = callback or (lambda msg, _t=topic: self._on_input(_t, msg))
+        return self.create_subscription(msg_type, topic, handler, self._topics.qos_for(topic))
+
+    def set_required(self, topics_: list[str]) -> None:
+        self._required = list(topics_)
+
+    def _on_input(self, topic: str, msg) -> None:
+        if msg.run_id == self.run_id and msg.step == self.k and self.running:
+            if self.done or topic in self.have:
+                self.rejected += 1
+                return
+            if not self.accept(topic, msg):
+                self.rejected += 1
+                return
+            self.have[topic] = msg
+            self._maybe_compute()
+            return
+        future = (msg.run_id == self.run_id and self.running and msg.step == self.k + 1) or \
+            (msg.run_id != self.run_id and msg.run_id not in self._ended_runs and msg.step == 0)
+        if future and self.accept(topic, msg):
+            pend = self._pending[topic]
+            pend[(msg.run_id, msg.step)] = msg
+            if len(pend) > PENDING_LIMIT:
+                del pend[next(iter(pend))]
+                self.rejected += 1
+            return
+        self.rejected += 1
+
+    def accept(self, topic: str, msg) -> bool:
+        """Input validation hook (values): False rejects the message. Default: accept."""
+        return True
+
+    # -- lockstep ------------------------------------------------------------------------
+    def _on_tick(self, msg) -> None:
+        self._last_tick = time.monotonic()
+        r, k = msg.run_id, msg.step
+        if r != self.run_id:
+            if r in self._ended_runs or k != 0:
+                return                         # an old run, or one we did not see start
+            if self.running:
+                self._end_run()
+            self.run_id, self.running, self.k, self.done = r, True, -1, True
+            self.h = msg.macro_step_s
+            self.reset()
+        elif not self.running:
+            return                             # ticks of a run we have finished
+        if k == self.k and self.done:
+            if msg.final:                      # the master's late "that was the last step"
+                self._ack(k)
+                self._end_run()
+            return
+        if k != self.k + 1:
+            self.rejected += 1
+            return
+        self.k, self.final, self.done = k, msg.final, False
+        self.t_k = k * self.h
+        self.have = {}
+        self.begin_step(k)
+        key = (r, k)
+        for topic, pend in self._pending.items():
+            if pend:
+                m = pend.pop(key, None)
+                for stale in [x for x in pend if x[0] != r or x[1] <= k]:
+                    del pend[stale]
+                    self.rejected += 1
+                if m is not None:
+                    self.have[topic] = m
+        self._maybe_compute()
+
+    def _maybe_compute(self) -> None:
+        if self.done:
+            return
+        have = self.have
+        for topic in self._required:
+            if topic not in have:
+                return
+        if not self.ready():
+            return
+        self.compute(self.k, have)
+        self.done = True
+        self._ack(self.k)
+        if self.final:
+            self._end_run()
+
+    def ready(self) -> bool:
+        """Extra condition before ``compute`` (default: none)."""
+        return True
+
+    def _ack(self, k: int) -> None:
+        m = self._ack_msg
+        m.run_id, m.step, m.kind = self.run_id, k, 1
+        set_stamp(m.header, self.t_k)
+        self._ack_publish(m)
+
+    def _end_run(self) -> None:
+        if self.run_id is not None and self.run_id not in self._ended_runs:
+            self._ended_runs.append(self.run_id)
+            del self._ended_runs[:-16]
+        self.running, self.done = False, True
+        self.have = {}
+        for pend in self._pending.values():
+            for stale in [x for x in pend if x[0] == self.run_id]:
+                del pend[stale]
+        self.reset()
+
+    def _on_status(self, msg) -> None:
+        from dct_interfaces.msg import RunStatus
+        if msg.state in (RunStatus.STATE_RUNNING, RunStatus.STATE_DONE, RunStatus.STATE_FAILED):
+            self.run_participants[msg.run_id] = tuple(msg.participants)
+            if len(self.run_participants) > 16:
+                del self.run_participants[next(iter(self.run_participants))]
+        if msg.run_id == self.run_id and self.running and msg.state in (
+                RunStatus.STATE_DONE, RunStatus.STATE_FAILED) and not (self.final and self.done):
+            self._end_run()
+        elif msg.run_id == self.run_id and self.running:
+            self._maybe_compute()
+
+    def _join(self, now: float) -> None:
+        m = self._ack_msg
+        m.run_id = self.run_id if (self.run_id is not None and self.running) else 0
+        m.step = max(self.k, 0) if self.running else 0
+        m.kind = 0
+        self._last_join = now
+        self._ack_publish(m)
+
+    def leave(self) -> None:
+        m = self._ack_msg
+        m.run_id, m.kind = self.run_id or 0, 2
+        try:
+            self._ack_publish(m)
+        except Exception:   # noqa: BLE001 - context already gone
+            pass
+
+    # -- hooks -----------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Back to the initial state (start and end of every run)."""
+
+    def begin_step(self, k: int) -> None:
+        """Called on tick k before the inputs are looked at."""
+
+    def compute(self, k: int, inputs: dict) -> None:
+        raise NotImplementedError
+
+    # -- loop --------------------------------------------------------------------------------
+    def spin(self) -> int:
+        self._spinner = spinner = Spinner(self)
+        spin_once = spinner.spin_once
+        monotonic = time.monotonic
+        self._join(monotonic())
+        try:
+            while True:
+                spin_once(JOIN_PERIOD_S)
+                now = monotonic()
+                if now - self._last_tick >= JOIN_PERIOD_S and now - self._last_join >= JOIN_PERIOD_S:
+                    self._join(now)
+        finally:
+            self.leave()
+            spinner.destroy()
+
+
+def run_main(cls, argv=None) -> None:
+    sys.exit(main_entry(cls, argv, name=getattr(cls, "role", "")))
