@@ -14,6 +14,7 @@ import sys
 # name -> (module, one-line help). Later work adds its commands here.
 COMMANDS: dict[str, tuple[str, str]] = {
     "doctor": ("dct_sim.doctor", "check the installation: rclpy, rmw, messages, ament index, DDS scope"),
+    "run": ("dct_sim.run", "run the scenario distributed: every node its own process, lockstep, recorded to a bag"),
     "reference": ("dct_sim.reference", "run the paper's scenario in one process (no ROS): timeseries.npz + summary.json"),
     "fft": ("dct_sim.analysis.fft", "spectra of the sleeve relative vibration (sync/indexing windows) and their peaks"),
     "plot": ("dct_sim.analysis.plots", "the paper's figures (Figs. 6-14) from a bag as PNGs, optionally two runs overlaid"),

@@ -1,0 +1,121 @@
+"""A recorded distributed run as the monolithic master's time series.
+
+``series_from_bag(path)`` reads PlantState, EngineOutput, ActuatorOutput and ActuatorCommand
+of one run (default: the last run in the bag) with :class:`dct_sim.bags.reader.BagReader` and
+returns a structured array with :data:`dct_sim.cosim.SERIES_DTYPE` fields, one row per lockstep
+step, filled exactly as ``dct_sim.cosim.simulate`` fills its rows (the DOF vectors in the open
+15-DOF coordinates, gear2 taking the merged value after lockup), so that
+``dct_sim.cosim.summarise`` and every analysis tool take either.
+
+``time_s`` is ``step * h`` with h the macro step (``macro_step_s``, else recovered from the
+header stamps: the integer nanoseconds of one step, / 1e9), which is how the masters compute
+t_k. A step that lacks one of the four messages ends the series there (a bag cut short).
+``lockup_impulse_nm`` comes from PlantState when the message has that field, else it is 0.
+ROS-free (decodes with mcap_ros2 from the schemas in the bag).
+"""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from dct_sim import topics as T
+from dct_sim.physics import powertrain as pt
+
+_PLANT_SCALARS = ("sleeve_position_m", "sleeve_velocity_m_s", "sleeve_force_n", "cone_torque_nm",
+                  "chamfer_torque_nm", "sync_torque_nm", "slip_speed_rad_s", "cone_stuck",
+                  "locked", "engine_speed_rad_s", "vehicle_resistance_torque_nm")
+_ACTUATOR_SCALARS = ("chamber1_pressure_pa", "chamber2_pressure_pa", "supply_pressure_pa",
+                     "piston_force_n", "force_velocity_gradient_n_s_m", "engage_solenoid_on",
+                     "release_solenoid_on")
+_TOPICS = (T.PLANT_STATE, T.ENGINE_OUTPUT, T.ACTUATOR_OUTPUT, T.TCU_COMMAND)
+ENGINE_NAMES = {0: "mean", 1: "harmonic"}
+
+
+class SeriesError(ValueError):
+    """The bag holds no complete lockstep step (one line for the user)."""
+
+
+def _stamp_ns(msg) -> int:
+    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+
+
+def read_run(path: str | os.PathLike, run_id: int | None = None) -> dict:
+    """``{"run_id", "steps": {topic: {step: msg}}, "runs": [run ids in order]}``."""
+    from dct_sim.bags.reader import BagReader
+    reader = BagReader(path)
+    by_run: dict[int, dict[str, dict[int, object]]] = {}
+    for bag_msg, msg in reader.decoded(_TOPICS):
+        per_topic = by_run.setdefault(int(msg.run_id), {t: {} for t in _TOPICS})
+        per_topic[bag_msg.topic].setdefault(int(msg.step), msg)   # first one wins
+    if not by_run:
+        raise SeriesError(f"{path}: no PlantState/EngineOutput/ActuatorOutput/ActuatorCommand "
+                          "messages in the bag")
+    runs = list(by_run)
+    if run_id is None:
+        run_id = runs[-1]
+    if run_id not in by_run:
+        raise SeriesError(f"{path}: no run {run_id} in the bag (runs: {runs})")
+    return {"run_id": run_id, "steps": by_run[run_id], "runs": runs,
+            "truncated": reader.truncated}
+
+
+def macro_step_from_stamps(plant_steps: dict) -> float:
+    ks = sorted(plant_steps)
+    if len(ks) < 2:
+        raise SeriesError("one step only: pass macro_step_s")
+    diffs = [(_stamp_ns(plant_steps[b]) - _stamp_ns(plant_steps[a])) / (b - a)
+             for a, b in zip(ks, ks[1:])]
+    return round(float(np.median(diffs))) / 1e9
+
+
+def series_from_bag(path: str | os.PathLike, macro_step_s: float | None = None,
+                    run_id: int | None = None, with_info: bool = False):
+    """The run's series (see module doc); with ``with_info`` also
+    ``{"run_id", "engine", "macro_step_s", "steps", "truncated"}``."""
+    run = read_run(path, run_id)
+    steps = run["steps"]
+    plant, engine, actuator, command = (steps[t] for t in _TOPICS)
+    n = 0
+    while n in plant and n in engine and n in actuator and n in command:
+        n += 1
+    if n == 0:
+        missing = [t for t in _TOPICS if 0 not in steps[t]]
+        raise SeriesError(f"{path}: step 0 of run {run['run_id']} incomplete "
+                          f"(missing {', '.join(missing)})")
+    h = macro_step_s if macro_step_s is not None else macro_step_from_stamps(
+        {k: plant[k] for k in range(n)})
+    series = np.zeros(n, dtype=_dtype())
+    names_open = pt.DOF_NAMES_OPEN
+    angle_cols = [f"angle_{d}_rad" for d in names_open]
+    speed_cols = [f"speed_{d}_rad_s" for d in names_open]
+    has_impulse = hasattr(plant[0], "lockup_impulse_nm")
+    from dct_sim.cosim import open_vector
+    for k in range(n):
+        ps, eo, ao, cmd = plant[k], engine[k], actuator[k], command[k]
+        row = series[k]
+        row["step"], row["time_s"], row["phase"] = k, k * h, ps.phase
+        for name in _PLANT_SCALARS:
+            row[name] = getattr(ps, name)
+        row["lockup_impulse_nm"] = ps.lockup_impulse_nm if has_impulse else 0.0
+        row["crank_angle_rad"] = ps.engine_crank_angle_rad
+        row["engine_torque_nm"] = eo.torque_nm
+        for name in _ACTUATOR_SCALARS:
+            row[name] = getattr(ao, name)
+        row["engage_command"] = cmd.engage_solenoid_on
+        q = open_vector(np.asarray(ps.angle_rad, dtype=float), bool(ps.locked))
+        w = open_vector(np.asarray(ps.speed_rad_s, dtype=float), bool(ps.locked))
+        for i in range(len(names_open)):
+            row[angle_cols[i]] = q[i]
+            row[speed_cols[i]] = w[i]
+    if not with_info:
+        return series
+    info = {"run_id": run["run_id"], "engine": ENGINE_NAMES.get(int(engine[0].model), "?"),
+            "macro_step_s": h, "steps": n, "truncated": run["truncated"],
+            "runs": run["runs"]}
+    return series, info
+
+
+def _dtype():
+    from dct_sim.cosim import SERIES_DTYPE
+    return SERIES_DTYPE
