@@ -10,7 +10,7 @@ scenario:
   throttle: 0.5                     # 50 % throttle (Section 5.1)
   initial_engine_speed_rad_s: 182.0 # Section 5.1
   initial_wheel_speed_rad_s: 40.0   # Section 5.1; 182/40 = 4.55 is the 3rd-gear overall ratio
-  initial_crank_angle_rad: 0.0      # cylinder 1 at firing TDC at t = 0
+  initial_crank_angle_rad: 2.0944  # 120 deg after cylinder-1 firing TDC at t = 0. The paper gives no phase; with the harmonic engine stick-slip before unblocking depends on it (docs/VALIDATION.md sweeps 12 phases over one firing interval); this is one of the phases that shows the paper's Fig. 11
   shift_command_time_s: 0.0         # TCU energises at t = 0; the 50 ms solenoid delay puts actuation at 50 ms (Fig. 6)
   release_after_lockup_s: 0.02      # TCU de-energises 20 ms after lockup (detent holds the sleeve)
   end_time_s: 0.4                   # hard stop

@@ -2,19 +2,19 @@
 # laws (eqs. 4-7) but no geometry; every value here is chosen, with its reason beside it.
 # Angles in rad (degrees in the comment). See docs/SYNCHRONISER.md.
 cone:
-  mean_radius_m: 0.037          # R_C: 37 mm, typical of a single-cone 4th-gear synchroniser (Socin & Walters range 30-45 mm)
+  mean_radius_m: 0.032          # R_C: 32 mm single cone, small-car 4th-gear synchroniser (Socin & Walters: 30-45 mm); with f_C sets the sync time (ring release ~140 ms, Fig. 6)
   cone_angle_rad: 0.1134        # alpha = 6.5 deg, standard cone angle (6-7 deg) avoiding self-locking
   half_generatrix_m: 0.005      # b: 10 mm cone face width
-  friction_dynamic: 0.11        # f_C: brass/molybdenum lining in ATF, 0.08-0.12
-  friction_static: 0.13         # f_C,S: static a little above dynamic (stick-slip needs f_s > f_d)
+  friction_dynamic: 0.09        # f_C: brass/molybdenum lining in ATF, 0.08-0.12
+  friction_static: 0.11         # f_C,S: static a little above dynamic (stick-slip needs f_s > f_d)
   oil_viscosity_pa_s: 0.008     # mu: ATF at ~80 C (about 9 cSt at 850 kg/m3)
   oil_film_neutral_m: 2.0e-4    # h with the sleeve in neutral: 0.2 mm ring-to-cone clearance
   oil_film_contact_m: 5.0e-6    # h when the film is squeezed at ring contact: ~ surface roughness, start of dry friction
 chamfer:
-  pitch_radius_m: 0.045         # R_I: 45 mm, chamfers sit outside the cone (R_I > R_C)
+  pitch_radius_m: 0.040         # R_I: 40 mm, chamfers sit outside the cone (R_I > R_C)
   chamfer_angle_rad: 1.0472     # phi = 60 deg from the torque direction: blocks when f_C R_C/sin(a) > R_I (1-f tan phi)/(f+tan phi)
   friction: 0.10                # f_I: lubricated steel on brass chamfers
-  ring_chamfer_depth_m: 0.6e-3  # axial travel while the ring is turned back (unblocking)
+  ring_chamfer_depth_m: 0.5e-3  # axial travel while the ring is turned back (unblocking), ~half a 1 mm chamfer
   hub_teeth: 36                 # dog teeth on the gear hub: 10 deg pitch
   hub_gap_half_width_rad: 0.015 # free play of a sleeve tooth in the hub gap (0.86 deg)
   hub_initial_offset_rad: 0.05  # sleeve tooth 2.9 deg off the gap centre at first hub contact: lands on a chamfer flank (indexing happens)

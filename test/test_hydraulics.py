@@ -37,10 +37,9 @@ def test_steady_state_balances_orifice_and_leakage(actuator):
     _, out = run(actuator, p.solenoid_delay_s + 0.02)
     p1 = out.chamber1_pressure_pa
     # orifice inflow equals annular leakage at steady state
-    rho = p.oil_density_kg_m3
-    q_in = p.discharge_coefficient * math.pi * p.orifice_diameter_m ** 2 / 4 * math.sqrt(2 * (p.supply_pressure_pa - p1) / rho)
-    q_leak = p.discharge_coefficient * math.pi * p.piston_diameter_m * p.radial_clearance_m * math.sqrt(2 * (p1 - p.exhaust_pressure_pa) / rho)
-    assert q_in == pytest.approx(q_leak, rel=2e-2)
+    q_in = actuator._flow(actuator._orifice_k, p.supply_pressure_pa - p1)[0]
+    q_leak = actuator._flow(actuator._leak_k, p1 - p.exhaust_pressure_pa)[0]
+    assert q_in == pytest.approx(q_leak, rel=1e-3)
     assert p.exhaust_pressure_pa < p1 < p.supply_pressure_pa
     assert out.piston_force_n == pytest.approx((p1 - out.chamber2_pressure_pa) * actuator.area_m2)
 
@@ -53,10 +52,11 @@ def test_moving_piston_lowers_the_driving_pressure(actuator):
     _, moving = run(actuator, t0 + 2e-3, x_of_t=lambda t: max(0.0, t - t0) * v)
     assert moving.chamber1_pressure_pa < still.chamber1_pressure_pa
     assert moving.chamber2_pressure_pa > still.chamber2_pressure_pa
-    # quasi-steady: the inflow through the orifice supplies A*v (+ leakage)
-    rho = p.oil_density_kg_m3
-    q_in = p.discharge_coefficient * math.pi * p.orifice_diameter_m ** 2 / 4 * math.sqrt(2 * (p.supply_pressure_pa - moving.chamber1_pressure_pa) / rho)
-    assert q_in == pytest.approx(actuator.area_m2 * v, rel=0.1)
+    # quasi-steady: the inflow through the orifice supplies A*v plus the leakage
+    p1 = moving.chamber1_pressure_pa
+    q_in = actuator._flow(actuator._orifice_k, p.supply_pressure_pa - p1)[0]
+    q_leak = actuator._flow(actuator._leak_k, p1 - p.exhaust_pressure_pa)[0]
+    assert q_in == pytest.approx(actuator.area_m2 * v + q_leak, rel=0.02)
     assert moving.sleeve_velocity_m_s == pytest.approx(v, rel=1e-6)
     assert moving.force_velocity_gradient_n_s_m < 0
 
@@ -87,3 +87,14 @@ def test_step_is_pure(actuator):
     a = actuator.step(state, inputs, 1e-4)
     b = actuator.step(state, inputs, 1e-4)
     assert a == b
+
+
+def test_orifice_law_is_the_sharp_edged_one_above_the_transition(actuator):
+    p = actuator.p
+    dp = 100 * p.transition_pressure_pa
+    exact = p.discharge_coefficient * math.pi * p.orifice_diameter_m ** 2 / 4 * math.sqrt(2 * dp / p.oil_density_kg_m3)
+    q, dq = actuator._flow(actuator._orifice_k, dp)
+    assert q == pytest.approx(exact, rel=1e-4)
+    assert dq == pytest.approx(exact / (2 * dp), rel=1e-3)
+    assert actuator._flow(actuator._orifice_k, -dp)[0] == pytest.approx(-q)
+    assert math.isfinite(actuator._flow(actuator._orifice_k, 0.0)[1])

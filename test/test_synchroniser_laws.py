@@ -44,7 +44,7 @@ def test_chamfer_torque_eq5_forward_and_backward():
     t = math.tan(math.radians(60.0))
     forward = sy.chamfer_torque_nm(CHAMFER, 300.0)
     assert forward == pytest.approx(300 * 0.05 * (1 - 0.1 * t) / (0.1 + t))
-    assert forward == pytest.approx(6.7658, rel=1e-4)
+    assert forward == pytest.approx(6.76942, rel=1e-5)   # 15 * 0.826795 / 1.832051
     backward = sy.chamfer_torque_nm(CHAMFER, 300.0, sleeve_forward=False)
     assert backward == pytest.approx(300 * 0.05 * (1 + 0.1 * t) / (t - 0.1))
     assert backward > forward            # friction now helps the chamfer push the sleeve back

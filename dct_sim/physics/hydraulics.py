@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import NamedTuple
 
 from dct_sim.schema import spec
 
@@ -45,8 +46,7 @@ class HydraulicsParams:
         return None
 
 
-@dataclasses.dataclass(frozen=True)
-class ActuatorInputs:
+class ActuatorInputs(NamedTuple):
     time_s: float
     sleeve_position_m: float
     engage_solenoid_on: bool
@@ -54,8 +54,7 @@ class ActuatorInputs:
     supply_pressure_pa: float = 0.0     # 0 or NaN: configured default
 
 
-@dataclasses.dataclass(frozen=True)
-class ActuatorState:
+class ActuatorState(NamedTuple):
     time_s: float | None                 # time of the last step (None before the first)
     chamber1_pressure_pa: float
     chamber2_pressure_pa: float
@@ -66,8 +65,7 @@ class ActuatorState:
     pending: tuple                       # ((t_effective, engage_on, release_on, supply_pa), ...)
 
 
-@dataclasses.dataclass(frozen=True)
-class ActuatorOutputs:
+class ActuatorOutputs(NamedTuple):
     time_s: float
     chamber1_pressure_pa: float
     chamber2_pressure_pa: float

@@ -13,8 +13,8 @@ sleeve follows kinematically) -> locked (14 DOF).
 """
 from __future__ import annotations
 
-import dataclasses
 import math
+from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg import expm, null_space
@@ -31,16 +31,14 @@ G2, S2 = pt.GEAR2, pt.SYNC2
 FOUR_PI = 4.0 * math.pi
 
 
-@dataclasses.dataclass(frozen=True)
-class PlantInputs:
+class PlantInputs(NamedTuple):
     engine_torque_nm: float
     piston_force_n: float
     force_velocity_gradient_n_s_m: float = 0.0
     force_velocity_m_s: float = 0.0        # sleeve velocity the force was evaluated at
 
 
-@dataclasses.dataclass(frozen=True)
-class PlantState:
+class PlantState(NamedTuple):
     time_s: float
     angle_rad: np.ndarray                  # always in the 15-DOF open coordinates
     speed_rad_s: np.ndarray
@@ -55,8 +53,7 @@ class PlantState:
     merge_offset_rad: float                # gear2-sync2 angle while stuck or locked
 
 
-@dataclasses.dataclass(frozen=True)
-class PlantOutputs:
+class PlantOutputs(NamedTuple):
     time_s: float
     dof_names: tuple
     angle_rad: np.ndarray

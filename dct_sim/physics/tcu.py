@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import NamedTuple
 
 SHIFT_NONE, SHIFT_ENGAGE, SHIFT_DISENGAGE = 0, 1, -1
 
@@ -15,19 +16,16 @@ class TcuParams:
     target_gear: int
 
 
-@dataclasses.dataclass(frozen=True)
-class TcuInputs:
+class TcuInputs(NamedTuple):
     time_s: float
     locked: bool
 
 
-@dataclasses.dataclass(frozen=True)
-class TcuState:
+class TcuState(NamedTuple):
     lockup_time_s: float | None = None
 
 
-@dataclasses.dataclass(frozen=True)
-class TcuCommand:
+class TcuCommand(NamedTuple):
     time_s: float
     shift_direction: int
     target_gear: int
