@@ -84,8 +84,16 @@ class RunClock:
 
 
 def simulate(config: SimConfig, engine_model: str | None = None, macro_step_s: float | None = None,
-             progress: Callable[[float, float, int, str], None] | None = None) -> Result:
-    """Run the scenario in one process; ``progress(sim_t, fraction, steps_per_s, phase)``."""
+             progress: Callable[[float, float, int, str], None] | None = None,
+             coupling: str = "derivative") -> Result:
+    """Run the scenario in one process; ``progress(sim_t, fraction, steps_per_s, phase)``.
+
+    ``coupling="derivative"`` passes the actuator's force/velocity sensitivity to the plant
+    (the default, as the nodes do); ``"zoh"`` holds the piston force constant over a step.
+    """
+    if coupling not in ("derivative", "zoh"):
+        raise ValueError(f"coupling {coupling!r}: expected 'derivative' or 'zoh'")
+    use_gradient = coupling == "derivative"
     sc = config.scenario
     engine_model = engine_model or sc.engine_model
     h = macro_step_s or sc.macro_step_s
@@ -126,8 +134,8 @@ def simulate(config: SimConfig, engine_model: str | None = None, macro_step_s: f
         if clock.finished(k, p_out.locked):
             break
         p_state, p_out = plant.step(p_state, PlantInputs(
-            e_out.torque_nm, a_out.piston_force_n, a_out.force_velocity_gradient_n_s_m,
-            a_out.sleeve_velocity_m_s), h)
+            e_out.torque_nm, a_out.piston_force_n,
+            a_out.force_velocity_gradient_n_s_m if use_gradient else 0.0, a_out.sleeve_velocity_m_s), h)
         k += 1
         if progress is not None and (k & 255) == 0:
             now = time.perf_counter()

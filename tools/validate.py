@@ -110,11 +110,13 @@ def timeline_section(cfg, results, out):
     idx = m["phase"] == pl.INDEXING
     if np.count_nonzero(idx) > 8:
         t = m["time_s"][idx]
-        vib = m[f"angle_{pt.DOF_NAMES_OPEN[pt.GEAR2]}_rad"][idx] - m[f"angle_{pt.DOF_NAMES_OPEN[pt.SYNC2]}_rad"][idx]
-        f_dom, res = dominant_frequency_hz(t, vib)
-        checks.append(("indexing oscillation near the open-state local mode (1788 Hz): dominant line of "
-                       "gear2-sync2 relative angle in the indexing window",
-                       f"{f_dom:.0f} Hz (window {len(t)} samples, resolution {res:.0f} Hz)",
+        gear = m[f"speed_{pt.DOF_NAMES_OPEN[pt.GEAR2]}_rad_s"][idx]
+        f_dom, res = dominant_frequency_hz(t, gear, fmin=300.0)
+        checks.append(("indexing oscillation at the open-state local mode of the freewheeling "
+                       "components (paper: 1788 Hz): dominant line above 300 Hz of the gear2 speed "
+                       "in the indexing window",
+                       f"{f_dom:.0f} Hz (ptp {np.ptp(gear):.2f} rad/s; {len(t)} samples, "
+                       f"resolution {res:.0f} Hz)",
                        abs(f_dom - PAPER_INDEXING_HZ) <= max(res, 0.1 * PAPER_INDEXING_HZ)))
     summ = results["mean"].summary()
     checks.append(("lockup torque impulse (paper: over 300 Nm, step dependent)",
@@ -139,16 +141,45 @@ def engines_section(results, out):
                        ("peak_sync_torque_nm", "peak synchroniser torque (Nm)"),
                        ("lockup_impulse_nm", "lockup impulse (Nm)")):
         out.write(f"| {label} | {sums['mean'][key]:.4g} | {sums['harmonic'][key]:.4g} |\n")
+    ripple = []
     for n in ("mean", "harmonic"):
         s = results[n].series
         blocking = s["phase"] == pl.BLOCKING
         ws = s[f"speed_{pt.DOF_NAMES_OPEN[pt.SYNC2]}_rad_s"][blocking]
-        out.write(f"| sync2 speed ripple while blocking, {n} (rad/s, std of detrended) | "
-                  + ("" if n == "mean" else " | ")
-                  + f"{np.std(ws - np.polyval(np.polyfit(np.arange(len(ws)), ws, 2), np.arange(len(ws)))):.3f}"
-                  + (" | |" if n == "mean" else " |") + "\n")
-    out.write("\nWith the harmonic engine the cone sticks and breaks away again before the ring is "
-              "turned back, as the paper's Figs. 8 and 11 show.\n\n")
+        k = np.arange(len(ws))
+        ripple.append(np.std(ws - np.polyval(np.polyfit(k, ws, 2), k)))
+    out.write(f"| sync2 (sleeve) speed ripple while blocking, std after a quadratic trend (rad/s) | "
+              f"{ripple[0]:.3f} | {ripple[1]:.3f} |\n")
+    out.write("\n")
+
+
+def crank_phase_section(cfg, out, n=12):
+    out.write("### Crank phase at t = 0\n\n")
+    out.write("The paper does not give the crank phase at the start of the run, and with the harmonic "
+              "engine the outcome at the end of synchronisation depends on it: the cone sticks "
+              "when a dip of the slip-speed ripple (second engine order, ~58 Hz) reaches zero, and "
+              "whether it then breaks away or the chamfers turn the ring back depends on the sleeve's "
+              "acceleration at that instant. The sweep covers one firing interval (pi rad of crank):\n\n")
+    out.write("| crank phase at t=0 (deg) | first stick (ms) | ring release (ms) | stick to release (ms) | "
+              "stick-slip episodes | lockup (ms) |\n|---|---|---|---|---|---|\n")
+    base = simulate(cfg, "mean").summary()
+    e = base["events"]
+    out.write(f"| mean engine (any) | {fmt_ms(e['sync_complete_s'])} | {fmt_ms(e['ring_release_s'])} | "
+              f"{(e['ring_release_s'] - e['sync_complete_s']) * 1e3:.1f} | {base['stick_slip_episodes']} | "
+              f"{fmt_ms(e['lockup_s'])} |\n")
+    with_ss = 0
+    for k in range(n):
+        phase = k * math.pi / n
+        summ = simulate(cfg.replace_scenario(initial_crank_angle_rad=phase), "harmonic").summary()
+        e = summ["events"]
+        with_ss += summ["stick_slip_episodes"] > 0
+        out.write(f"| {math.degrees(phase):.0f} | {fmt_ms(e['sync_complete_s'])} | {fmt_ms(e['ring_release_s'])} | "
+                  f"{(e['ring_release_s'] - e['sync_complete_s']) * 1e3:.1f} | {summ['stick_slip_episodes']} | "
+                  f"{fmt_ms(e['lockup_s'])} |\n")
+    out.write(f"\nStick-slip before unblocking appears in {with_ss} of {n} phases with the harmonic "
+              f"engine and never with the mean engine. The shipped scenario uses "
+              f"{math.degrees(cfg.scenario.initial_crank_angle_rad):.0f} deg, one of the phases that show "
+              "the paper's Fig. 11; in the others the ripple can also speed the unblocking up.\n\n")
 
 
 def with_steps(cfg, macro, sub, hyd):
@@ -181,6 +212,32 @@ def convergence_section(cfg, out):
         out.write("\n(ms; in brackets the change against the next finer row.)\n\n")
 
 
+def coupling_section(cfg, out):
+    out.write("## 5. Coupling the actuator: derivative vs zero-order hold\n\n")
+    out.write("Monolithic master (`dct_sim.cosim.simulate`, which the lockstep nodes reproduce bit for "
+              "bit at the same macro step), mean engine. Error of each event time against a fine run "
+              "(macro step 1e-5 s), and RMS difference of the sleeve-displacement trace over the run. "
+              "`derivative`: the plant applies the actuator's force/velocity sensitivity inside the step "
+              "(the default); `zoh`: the piston force is held.\n\n")
+    fine = simulate(cfg, "mean", 1e-5)
+    keys = [k for k in EVENT_KEYS if k != "solenoid_on_s"]
+    ev_fine = events(fine.series)
+    out.write("| macro step (s) | coupling | max event error (ms) | worst event | sleeve RMS (um) |\n|---|---|---|---|---|\n")
+    for h in (2e-5, 5e-5, 1e-4, 2e-4, 5e-4, 1e-3):
+        for coupling in ("derivative", "zoh"):
+            r = simulate(cfg, "mean", h, coupling=coupling)
+            ev = events(r.series)
+            errs = {k: abs(ev[k] - ev_fine[k]) if ev[k] is not None and ev_fine[k] is not None else math.inf
+                    for k in keys}
+            worst = max(errs, key=errs.get)
+            t = r.series["time_s"]
+            x_fine = np.interp(t, fine.series["time_s"], fine.series["sleeve_position_m"])
+            n = min(len(t), np.searchsorted(t, fine.series["time_s"][-1], side="right"))
+            rms = float(np.sqrt(np.mean((r.series["sleeve_position_m"][:n] - x_fine[:n]) ** 2)))
+            out.write(f"| {h:g} | {coupling} | {errs[worst] * 1e3:.3f} | {worst} | {rms * 1e6:.1f} |\n")
+    out.write("\n")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--stdout", action="store_true", help="print instead of writing docs/VALIDATION.md")
@@ -195,14 +252,16 @@ def main(argv=None):
     results = run_pair(cfg)
     timeline_section(cfg, results, out)
     engines_section(results, out)
+    crank_phase_section(cfg, out)
     convergence_section(cfg, out)
+    coupling_section(cfg, out)
     text = out.getvalue()
     if args.stdout:
         print(text)
     else:
         path = ROOT / "docs" / "VALIDATION.md"
         old = path.read_text() if path.exists() else ""
-        marker = "\n## 5. Co-simulation"
+        marker = "\n## 6. Co-simulation"
         tail = old[old.index(marker):] if marker in old else ""
         path.write_text(text + tail)
         print(f"wrote {path}")
