@@ -162,6 +162,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def format_report(results: dict, source: str = "") -> str:
     lines = []
     if source:
+        try:
+            source = str(Path(source).resolve().relative_to(Path.cwd()))
+        except ValueError:
+            pass
         lines.append(f"powertrain: {source}")
     all_ok = True
     for state, locked in STATES:
