@@ -31,9 +31,11 @@ uint8 PHASE_INDEXING = 6      # hub chamfers turn the gear into alignment
 uint8 PHASE_LOCKED = 7        # sleeve interlocked with the hub: 14 DOF
 uint8 phase
 
+# Torques are means over the step that ended at t_k (0 at step 0), on gear2, in its coordinate.
 float64 cone_torque_nm        # torque of the cone clutch on gear2 (eq. 4)
-float64 chamfer_torque_nm     # torque of the blocking/indexing chamfers on gear2 (eq. 5)
-float64 sync_torque_nm        # total synchroniser torque on gear2 (the reaction acts on sync2)
+float64 chamfer_torque_nm     # torque of the blocking/indexing chamfers (eq. 5), via the ring or hub
+float64 sync_torque_nm        # total synchroniser torque on gear2 (the reaction acts on sync2),
+                              # including the lockup impulse on the step of lockup
 float64 slip_speed_rad_s      # gear2 speed - sync2 speed
 bool cone_stuck               # cone clutch in stiction
 bool locked                   # synchroniser locked (14 DOF)
@@ -41,3 +43,4 @@ bool locked                   # synchroniser locked (14 DOF)
 float64 engine_speed_rad_s    # = speed_rad_s[0], for consumers that need only the engine
 float64 engine_crank_angle_rad  # engine angle wrapped to [0, 4*pi)
 float64 vehicle_resistance_torque_nm  # eq. 9, at the wheels
+float64 lockup_impulse_nm     # on the step of lockup: |angular impulse of the merge| / macro step; else 0
