@@ -4,8 +4,10 @@
 
 For both engines at the default steps and at the halved steps of the convergence study
 (tools/validate.py). Real-time factor = simulated time / wall time (target >= 1). Each figure
-is the best of N runs in this process, so machine noise inflates none of them; the start-up
-(config load, matrix exponentials, engine tables) is timed separately.
+is the best of N runs in this process, so machine noise inflates none of them; the process CPU
+time of the same run is printed beside it (less sensitive to other load on a shared machine).
+Config loading is timed separately; model construction (matrix exponentials, engine tables) is
+inside the wall time.
 """
 from __future__ import annotations
 
@@ -38,16 +40,21 @@ def main(argv=None) -> int:
             c.hydraulics, sub_step_s=cfg.hydraulics.sub_step_s * factor))
         cases += [(engine, c) for engine in ("mean", "harmonic")]
     print(f"config load {t_load * 1e3:.0f} ms")
-    print(f"{'engine':9s} {'macro step':>10s} {'sub-step':>9s} {'sim (s)':>8s} {'wall (s)':>9s} {'RTF':>6s} {'steps/s':>8s}")
+    print(f"{'engine':9s} {'macro step':>10s} {'sub-step':>9s} {'sim (s)':>8s} {'wall (s)':>9s} "
+          f"{'RTF':>6s} {'cpu (s)':>8s} {'RTF cpu':>8s} {'steps/s':>8s}")
     for engine, c in cases:
-        best = None
+        best, best_cpu = None, None
         for _ in range(args.repeat):
+            c0 = time.process_time()
             r = simulate(c, engine)
+            cpu = time.process_time() - c0
             best = r if best is None or r.wall_time_s < best.wall_time_s else best
+            best_cpu = cpu if best_cpu is None else min(best_cpu, cpu)
         sim_t = float(best.series["time_s"][-1])
         steps = len(best.series)
         print(f"{engine:9s} {c.scenario.macro_step_s:10.2g} {c.scenario.plant_max_sub_step_s:9.2g} "
-              f"{sim_t:8.4f} {best.wall_time_s:9.3f} {sim_t / best.wall_time_s:6.2f} {steps / best.wall_time_s:8.0f}")
+              f"{sim_t:8.4f} {best.wall_time_s:9.3f} {sim_t / best.wall_time_s:6.2f} "
+              f"{best_cpu:8.3f} {sim_t / best_cpu:8.2f} {steps / best.wall_time_s:8.0f}")
     return 0
 
 

@@ -53,11 +53,12 @@ class Result:
         return summarise(self.series, self.engine, self.macro_step_s, self.wall_time_s)
 
 
+_OPEN_FROM_CLOSED = np.array([i if i < pt.SYNC2 else i - 1 for i in range(len(pt.DOF_NAMES_OPEN))])
+
+
 def open_vector(values: np.ndarray, locked: bool) -> np.ndarray:
-    """15-DOF view of a plant vector: after lockup gear2 takes the merged value."""
-    if not locked:
-        return values
-    return np.insert(values, pt.GEAR2, values[pt.SYNC2 - 1])
+    """15-DOF view of a plant vector: after lockup gear2 and sync2 both take the merged value."""
+    return values[_OPEN_FROM_CLOSED] if locked else values
 
 
 def tcu_params(config: SimConfig) -> TcuParams:

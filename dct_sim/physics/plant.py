@@ -88,10 +88,14 @@ class _Discretisation:
         E = expm(M * h)
         self.PhiGamma = np.ascontiguousarray(E[:2 * n, :])   # [Phi | Gamma]
         self.n = n
+        self._x = np.empty(3 * n)                            # scratch: [q, w, u]
 
     def step(self, q: np.ndarray, w: np.ndarray, u: np.ndarray):
-        y = self.PhiGamma @ np.concatenate((q, w, u))
-        return y[:self.n], y[self.n:]
+        """New (q, w) arrays after one step; the arguments are not modified."""
+        n, x = self.n, self._x
+        x[:n], x[n:2 * n], x[2 * n:] = q, w, u
+        y = self.PhiGamma @ x
+        return y[:n], y[n:]
 
 
 class Plant:
@@ -128,7 +132,7 @@ class Plant:
 
     # --- helpers -------------------------------------------------------------------------
     def _discretisation(self, reduced: bool, h: float) -> _Discretisation:
-        key = (reduced, round(h, 15))
+        key = (reduced, h)
         d = self._disc.get(key)
         if d is None:
             d = _Discretisation(self.Jr, self.Cr, self.Kr, h) if reduced else \
@@ -208,7 +212,7 @@ class Plant:
         s, rel_ref, hub_off, d_off = state.slip_sign, state.rel_ref_rad, state.hub_offset_rad, \
             state.merge_offset_rad
         sl, ch, cone = self.sp.sleeve, self.sp.chamfer, self.sp.cone
-        sums = np.zeros(4)         # cone, chamfer, sync torque on gear2 and axial sleeve force
+        sum_cone = sum_chamfer = sum_sync = sum_axial = 0.0   # means over the step, on gear2
         impulse_nm = 0.0
         u = np.zeros(q.shape[0])
         t_v = 0.0
@@ -327,12 +331,15 @@ class Plant:
                 d_off = q[G2] - q[S2]
             elif phase == LOCKED:
                 x, v = (x + v * h, v) if x + v * h < sl.engaged_position_m else (sl.engaged_position_m, 0.0)
-            sums += (t_cone, t_chamfer, t_sync, f_axial)
-        sums /= n_sub
-        sums[2] += impulse_nm
+            sum_cone += t_cone
+            sum_chamfer += t_chamfer
+            sum_sync += t_sync
+            sum_axial += f_axial
         new_state = PlantState(state.time_s + dt, q, w, x, v, phase, stuck, locked, s, rel_ref,
                                hub_off, d_off)
-        return new_state, self._outputs(new_state, *sums, t_v, abs(impulse_nm))
+        return new_state, self._outputs(new_state, sum_cone / n_sub, sum_chamfer / n_sub,
+                                        sum_sync / n_sub + impulse_nm, sum_axial / n_sub, t_v,
+                                        abs(impulse_nm))
 
     def _hub_surface_m(self, delta: float) -> float:
         """Sleeve position when its tooth tip touches the hub chamfer at relative angle delta."""
@@ -342,10 +349,10 @@ class Plant:
     def _outputs(self, st: PlantState, t_cone, t_chamfer, t_sync, f_axial, t_v, impulse):
         if st.locked:
             q, w, names = st.angle_rad[self.keep], st.speed_rad_s[self.keep], self.names_closed
-        else:
+        else:     # shared with the state: neither is ever modified after a step returns
             q, w, names = st.angle_rad, st.speed_rad_s, self.names_open
         return PlantOutputs(
-            time_s=st.time_s, dof_names=names, angle_rad=q.copy(), speed_rad_s=w.copy(),
+            time_s=st.time_s, dof_names=names, angle_rad=q, speed_rad_s=w,
             sleeve_position_m=st.sleeve_position_m, sleeve_velocity_m_s=st.sleeve_velocity_m_s,
             sleeve_force_n=float(f_axial), phase=st.phase, cone_torque_nm=float(t_cone),
             chamfer_torque_nm=float(t_chamfer), sync_torque_nm=float(t_sync),
