@@ -149,4 +149,15 @@ def load_config(path: str | os.PathLike | None = None) -> SimConfig:
     if "scenario" not in top:
         raise ConfigError(source, "scenario", "<missing>", "a mapping (ScenarioParams)")
     scenario = build(ScenarioParams, top["scenario"], source, "scenario")
+    _check_consistency(scenario, records, source)
     return SimConfig(source=source, scenario=scenario, **records)
+
+
+def _check_consistency(scenario: ScenarioParams, records: dict, source: str) -> None:
+    """Checks that span sections: the engine speed must match wheel speed x 3rd-gear ratio."""
+    from dct_sim.physics.powertrain import overall_ratio_gear3
+    expected = scenario.initial_wheel_speed_rad_s * overall_ratio_gear3(records["powertrain"])
+    if abs(scenario.initial_engine_speed_rad_s - expected) > 0.005 * expected:
+        raise ConfigError(source, "scenario.initial_engine_speed_rad_s", scenario.initial_engine_speed_rad_s,
+                          f"initial_wheel_speed_rad_s x the 3rd-gear overall ratio = {expected:.2f} rad/s "
+                          "(within 0.5 %), since 3rd gear is engaged")

@@ -41,6 +41,8 @@ def edit(path: Path, change):
      "after shift_command_time_s"),
     ("scenario_paper.yaml", lambda d: d["scenario"].update(engine_model="diesel"), "scenario.engine_model", "one of"),
     ("scenario_paper.yaml", lambda d: d["include"].pop("hydraulics"), "include.hydraulics", "<missing>"),
+    ("scenario_paper.yaml", lambda d: d["scenario"].update(initial_engine_speed_rad_s=200.0),
+     "scenario.initial_engine_speed_rad_s", "3rd-gear overall ratio"),
     ("hydraulics.yaml", lambda d: d.update(bulk_modulus_pa=0), "bulk_modulus_pa", "positive"),
     ("hydraulics.yaml", lambda d: d.update(exhaust_pressure_pa=2e6), "exhaust_pressure_pa", "below supply"),
     ("synchroniser.yaml", lambda d: d["cone"].update(friction_dynamic=True), "cone.friction_dynamic", "a number"),
