@@ -95,7 +95,7 @@ stamp_set() {
 # Two set-ups at once (say a test re-running this while someone else does) take turns.
 mkdir -p "$ROOT/build"
 exec 9>>"$ROOT/build/.setup.lock"
-flock 9
+if command -v flock >/dev/null 2>&1; then flock 9; fi
 
 # ---------------------------------------------------------------------------------------------
 begin python

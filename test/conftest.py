@@ -136,9 +136,13 @@ _all_groups: set[int] = set()   # for the atexit safety net only
 class ChildProcesses:
     """Starts children in their own process groups and always stops them (see module doc)."""
 
+    #: teardown: each signal in turn, with the seconds the group leader gets to exit after it
+    STOP_SEQUENCE = ((signal.SIGINT, 3.0), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0))
+
     def __init__(self, log_dir: Path):
         self.log_dir = log_dir
         self.children: list[Child] = []
+        self.stop_sequence = self.STOP_SEQUENCE
 
     def start(self, argv: Sequence[str | os.PathLike], *, env: Mapping[str, str] | None = None,
               extra_env: Mapping[str, str] | None = None, cwd: str | os.PathLike | None = None,
@@ -169,7 +173,7 @@ class ChildProcesses:
         notes = []
         for child in self.children:
             if child.running():
-                for sig, grace in ((signal.SIGINT, 3.0), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
+                for sig, grace in self.stop_sequence:
                     child.signal_group(sig)
                     if child.wait(grace) is not None:
                         break

@@ -73,3 +73,34 @@ def test_no_free_domain_id_is_one_line_error(ros_domain_id):
         assert "\n" not in str(err)
     else:
         raise AssertionError("held id handed out twice")
+
+
+def test_procs_cleanup_stops_the_whole_group_even_if_it_ignores_signals(tmp_path):
+    """The procs fixture's teardown: SIGINT, SIGTERM, then SIGKILL to each group it started."""
+    import signal
+    import time
+
+    from conftest import ChildProcesses
+
+    manager = ChildProcesses(tmp_path)
+    manager.stop_sequence = ((signal.SIGINT, 0.5), (signal.SIGTERM, 0.5), (signal.SIGKILL, 2.0))
+    child = manager.start(["sh", "-c", 'trap "" INT TERM; sleep 600 & echo $! ; wait'],
+                          name="stubborn")
+    deadline = time.monotonic() + 10
+    while not child.stdout().strip() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    grandchild = int(child.stdout().split()[0])
+    assert os.getpgid(grandchild) == child.pid != os.getpgid(0)
+    assert child.stop(signal.SIGINT, timeout=0.3) is None   # ignored, as meant
+    notes = manager.cleanup()
+    assert any("SIGTERM" in n for n in notes), notes
+    assert child.popen.returncode == -signal.SIGKILL
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline:
+        try:
+            os.kill(grandchild, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.02)
+    else:
+        raise AssertionError(f"grandchild {grandchild} survived the cleanup")

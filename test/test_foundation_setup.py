@@ -45,7 +45,7 @@ def snapshot(root: Path) -> dict[str, tuple]:
 
 
 def test_setup_second_run_changes_nothing():
-    if VENV != REPO / ".venv":
+    if VENV.resolve() != (REPO / ".venv").resolve():
         pytest.skip(f"tests run from {VENV}, not this repository's .venv")
     before = snapshot(VENV)
     t0 = time.monotonic()
