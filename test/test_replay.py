@@ -54,7 +54,8 @@ def test_replay_republishes_what_was_recorded(procs, tmp_path, ros_observer):
         T.qos_for(T.CLOCK)))
     try:
         rp = run_replay(procs, bag, "--rate", "0.02")     # 30 ms recorded -> 1.5 s
-        done = lambda: all(len(got[t]) == len(expected[t]) for t in expected)  # noqa: E731
+        done = lambda: (all(len(got[t]) == len(expected[t]) for t in expected)  # noqa: E731
+                        and len(clocks) >= len(stamps))
         ros_observer.spin_until(lambda: done() or not rp.running(), 30)
         ros_observer.spin_until(done, 3)
         assert rp.wait(10) == 0, rp.describe()

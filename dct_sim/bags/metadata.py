@@ -47,6 +47,9 @@ _RELIABILITY = {1: "reliable", 2: "best_effort", 0: "system_default"}
 _DURABILITY = {1: "transient_local", 2: "volatile", 0: "system_default"}
 
 
+_Dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)   # libyaml when available
+
+
 class MetadataError(ValueError):
     """metadata.yaml missing, unreadable or not a rosbag2 bag description."""
 
@@ -189,16 +192,22 @@ class BagMetadata:
         }}
 
     def to_yaml(self) -> str:
-        return yaml.safe_dump(self.to_dict(), default_flow_style=False, sort_keys=False)
+        return yaml.dump(self.to_dict(), Dumper=_Dumper, default_flow_style=False,
+                         sort_keys=False)
 
-    def write(self, bag_dir: str | os.PathLike) -> Path:
-        """Write ``bag_dir/metadata.yaml`` atomically (a reader never sees half a file)."""
+    def write(self, bag_dir: str | os.PathLike, sync: bool = True) -> Path:
+        """Write ``bag_dir/metadata.yaml`` atomically (a reader never sees half a file).
+
+        ``sync=False`` skips the fsync (interim rewrites while recording: an fsync can stall
+        the recorder for tens of ms; a crash of the process alone loses nothing either way).
+        """
         path = Path(bag_dir) / "metadata.yaml"
         tmp = path.with_name("metadata.yaml.tmp")
         with open(tmp, "w", encoding="utf-8") as fh:
             fh.write(self.to_yaml())
-            fh.flush()
-            os.fsync(fh.fileno())
+            if sync:
+                fh.flush()
+                os.fsync(fh.fileno())
         os.replace(tmp, path)
         return path
 

@@ -364,9 +364,11 @@ def publish_main(argv: list[str] | None = None) -> int:
                         raise SystemExit(f"step {k}: no ack from "
                                          f"{sorted(p for p in want if acked.get(p, -1) < k)}")
             elif period:
+                # pace without spinning: the recorder shares the machine's cores
                 next_t += period
-                while time.perf_counter() < next_t:
-                    pass
+                ahead = next_t - time.perf_counter()
+                if ahead > 0.0005:
+                    time.sleep(ahead)
         elapsed = time.perf_counter() - t0
         report["elapsed_s"] = elapsed
         total = sum(report["published"].values())

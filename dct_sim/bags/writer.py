@@ -10,9 +10,10 @@ chunk indexes and summary offsets, and a ``rosbag2`` metadata record holding the
 Crash safety: the writer decides chunk boundaries itself (by size, and by age so that a slow
 run does not hold data in memory for long) and writes each completed chunk straight to the
 file descriptor (no user-space buffer), so after SIGKILL a streaming MCAP reader yields every
-completed chunk. ``metadata.yaml`` is written when the bag opens and rewritten (atomically)
-after every chunk with the counts of the messages that are on disk; :meth:`BagWriter.close`
-writes the summary and the final ``metadata.yaml``.
+completed chunk. ``metadata.yaml`` is written when the bag opens and rewritten (atomically, at
+most every ``metadata_period_s``) with the counts of the messages on disk, so after a crash it
+may count fewer messages than the file holds, never more; :meth:`BagWriter.close` writes the
+summary and the final ``metadata.yaml``.
 """
 from __future__ import annotations
 
@@ -87,7 +88,7 @@ class BagWriter:
 
     def __init__(self, bag_dir: str | os.PathLike, compression: str = "zstd",
                  chunk_size: int = DEFAULT_CHUNK_SIZE, max_chunk_age_s: float = 1.0,
-                 custom_data: dict[str, str] | None = None):
+                 custom_data: dict[str, str] | None = None, metadata_period_s: float = 0.5):
         if compression not in COMPRESSIONS:
             raise BagError(f"compression must be one of {', '.join(COMPRESSIONS)}, "
                            f"not {compression!r}")
@@ -122,6 +123,9 @@ class BagWriter:
         self._chunk_opened = 0.0
         self.chunks_written = 0
         self.closed = False
+        self.metadata_period_s = float(metadata_period_s)
+        self._metadata_written = 0.0
+        self._metadata_stale = False
         self._write_metadata()
 
     # -- topics -----------------------------------------------------------------------------
@@ -180,11 +184,16 @@ class BagWriter:
             self._flush_chunk()
 
     def poll(self) -> bool:
-        """Flush the open chunk if it is older than ``max_chunk_age_s``; call it periodically."""
+        """Flush the open chunk if it is older than ``max_chunk_age_s``, and bring metadata.yaml
+        up to date; call it periodically."""
+        flushed = False
         if self._pending_bytes and time.monotonic() - self._chunk_opened >= self.max_chunk_age_s:
             self._flush_chunk()
-            return True
-        return False
+            flushed = True
+        if self._metadata_stale and (time.monotonic() - self._metadata_written
+                                     >= self.metadata_period_s):
+            self._write_metadata()
+        return flushed
 
     def flush(self) -> None:
         """Write the open chunk now (e.g. at the end of a run or before a risky operation)."""
@@ -198,7 +207,9 @@ class BagWriter:
         for ch in self._channels.values():
             ch.durable += ch.pending
             ch.pending = 0
-        self._write_metadata()
+        self._metadata_stale = True
+        if time.monotonic() - self._metadata_written >= self.metadata_period_s:
+            self._write_metadata()
 
     # -- counts and metadata ----------------------------------------------------------------
     def counts(self) -> dict[str, int]:
@@ -225,8 +236,11 @@ class BagWriter:
         return BagMetadata(topics=topics, files=[f], custom_data=custom)
 
     def _write_metadata(self) -> None:
-        # while recording, counts are those of the messages on disk (durable)
-        self.metadata(durable_only=True).write(self.path)
+        # while recording, counts are those of the messages on disk (durable); at most every
+        # metadata_period_s, without fsync (see BagMetadata.write)
+        self.metadata(durable_only=True).write(self.path, sync=False)
+        self._metadata_written = time.monotonic()
+        self._metadata_stale = False
 
     def close(self) -> BagMetadata:
         """Write the last chunk, the summary and the final metadata.yaml."""

@@ -26,6 +26,11 @@ Parameters (all optional):
                              for the next run.
 ``final_linger_s`` (double)  see ``after_final`` (default 1.0).
 ``join_period_s`` (double)   JOIN period while waiting (default 0.2).
+``queue_depth`` (int)        depth of the recorder's own subscription queues (default 2000;
+                             keep_last, reliable, the topic's durability). Deeper than the
+                             publishers' 100 so that a pause of the recorder (chunk compression,
+                             a slow disk) does not drop messages in a free-running simulation.
+                             The offered QoS written to the bag is the publishers' profile.
 
 Log times in the bag are the messages' own stamps (simulated time: ``header.stamp``; /clock
 its value), as rosbag2 records with ``use_sim_time``; publish times are the DDS source
@@ -63,7 +68,7 @@ class Recorder:
                  expected_topics: list[str], compression: str = "zstd",
                  chunk_size: int = 1 << 20, max_chunk_age_s: float = 1.0,
                  after_final: str = "exit", final_linger_s: float = 1.0,
-                 join_period_s: float = 0.2):
+                 join_period_s: float = 0.2, queue_depth: int = 2000):
         from dct_interfaces.msg import LockstepAck
 
         self.node = node
@@ -102,8 +107,11 @@ class Recorder:
             listen.append(T.RUN_STATUS)
         for topic in listen:
             cls = T.message_class(topic)
+            spec = T.qos_spec(topic)
+            qos = T.QosSpec(spec.reliability, spec.durability, "keep_last",
+                            max(spec.depth, int(queue_depth))).to_profile()
             sub = node.create_subscription(
-                cls, topic, self._make_callback(topic), T.qos_for(topic), raw=True)
+                cls, topic, self._make_callback(topic), qos, raw=True)
             self.subs.append((topic, cls, sub))
         # lockstep bookkeeping
         self.run_id: int | None = None
@@ -337,7 +345,8 @@ def main(argv: list[str] | None = None) -> int:
                 max_chunk_age_s=float(p("max_chunk_age_s", 1.0).value),
                 after_final=str(p("after_final", "exit").value),
                 final_linger_s=float(p("final_linger_s", 1.0).value),
-                join_period_s=float(p("join_period_s", 0.2).value))
+                join_period_s=float(p("join_period_s", 0.2).value),
+                queue_depth=int(p("queue_depth", 2000).value))
         except Exception as err:  # bad parameters, bag exists, unknown topic: one line
             from dct_sim.bags.writer import BagError
             if isinstance(err, (ValueError, BagError)):
