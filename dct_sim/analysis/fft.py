@@ -1,7 +1,7 @@
 """`dct-sim fft BAG`: spectra of the sleeve relative vibration (paper Figs. 13/14) and their peaks.
 
 For each window (``sync`` = blocking phase, ``indexing``; see :mod:`dct_sim.analysis.vibration`)
-the relative vibration is detrended (polynomial, default order 2), multiplied by a Hann window
+the relative vibration is detrended (polynomial, default order 3), multiplied by a Hann window
 (scipy.signal.get_window), zero-padded (8x, to place peaks between bins; this does not improve
 resolution) and transformed. Amplitudes are single-sided and scaled by the window's coherent
 gain, so a sinusoid of amplitude A reads A. The frequency resolution reported is 1/T (T the
@@ -202,7 +202,7 @@ def nearest(freq_hz: float, modes: list[tuple[str, float]], orders: list[tuple[s
 
 # -- the analysis -------------------------------------------------------------------------------
 def analyse(bag: str, windows: list[str], config: str | None = None, units: str = "um",
-            min_window_s: float = 0.02, detrend_order: int = 2, max_peaks: int = 10,
+            min_window_s: float = 0.02, detrend_order: int = 3, max_peaks: int = 10,
             threshold: float = 0.05, run_id: int | None = None, with_spectra: bool = False,
             orders: str = "auto") -> dict[str, Any]:
     import numpy as np
@@ -327,8 +327,8 @@ def add_arguments(parser) -> None:
                         help="vibration as arc length at R_I in micrometres (default) or rad")
     parser.add_argument("--min-window", type=float, default=0.02, metavar="S",
                         help="extend windows shorter than this (s, default 0.02)")
-    parser.add_argument("--detrend-order", type=int, default=2, metavar="N",
-                        help="polynomial trend removed from the relative angle (default 2)")
+    parser.add_argument("--detrend-order", type=int, default=3, metavar="N",
+                        help="polynomial trend removed from the relative angle (default 3)")
     parser.add_argument("--peaks", type=int, default=10, help="peaks reported per window")
     parser.add_argument("--threshold", type=float, default=0.05,
                         help="peaks below this fraction of the largest are ignored")

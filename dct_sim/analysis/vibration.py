@@ -8,8 +8,10 @@ the relative angular displacement between the target gear (gear2 DOF, which carr
 the ring and the hub chamfers) and the synchroniser sleeve/hub body on the shaft (sync2 DOF).
 Its sign follows ``PlantState.slip_speed_rad_s`` (gear2 - sync2).  Over an analysis window
 [t0, t1] the slow part (the slip being synchronised away) is a polynomial trend p(t) of order
-``detrend_order`` (default 2: constant cone torque gives a linearly falling slip and so a
-parabolic angle) fitted by least squares; the relative vibration is what is left,
+``detrend_order`` fitted by least squares (default 3: a constant cone torque would give a
+linearly falling slip and a parabolic angle; the cone torque varies with the sleeve force and
+the slip, and a cubic takes that up as well, while anything above about 1.5 / (t1 - t0) is
+left in); the relative vibration is what is left,
 
     v(t) = R_I * (theta_rel(t) - p(t))                                   [m]
 
@@ -235,7 +237,7 @@ def relative_angle(series: PlantSeries):
 
 
 def relative_vibration(series: PlantSeries, window: Window, radius_m: float | None,
-                       detrend_order: int = 2):
+                       detrend_order: int = 3):
     """(t [s], v, trend-removed relative angle [rad]) over ``window``.
 
     ``v`` is in metres at ``radius_m`` (R_I), or in rad when ``radius_m`` is None.

@@ -118,6 +118,8 @@ class Recorder:
         self.have: dict[tuple[int, int], set[str]] = {}
         self.pending: dict[tuple[int, int], tuple[bool, int]] = {}  # unacked tick -> (final, stamp)
         self.acked = 0
+        self.last_acked_step = -1         # in self.run_id; steps are acknowledged in order
+        self._last_tick = 0.0
         self.final_acked_at: float | None = None
         self.final_run: int | None = None
         self.done = False           # finished (after_final=exit): main loop ends
@@ -233,11 +235,15 @@ class Recorder:
             # a new run: forget the old run's bookkeeping
             self.have = {k: v for k, v in self.have.items() if k[0] == tick.run_id}
             self.pending.clear()
+            self.last_acked_step = -1
         self.run_id = tick.run_id
         self.waiting = False
+        self._last_tick = time.monotonic()
         key = (tick.run_id, tick.step)
         self.pending[key] = (tick.final, tick.stamp_ns)
-        if self.have.get(key, set()) >= self.expected:
+        # a tick repeated for a step already acknowledged (sim_clock re-sends the last step with
+        # ``final`` when the end is known only after it): its messages are held, ack again
+        if tick.step <= self.last_acked_step or self.have.get(key, set()) >= self.expected:
             self._ack(key)
 
     def _ack(self, key: tuple[int, int]) -> None:
@@ -252,6 +258,8 @@ class Recorder:
         msg.lockstep = True
         self.ack_pub.publish(msg)
         self.acked += 1
+        if key[0] == self.run_id:
+            self.last_acked_step = max(self.last_acked_step, key[1])
         if final:
             self.final_run = key[0]
             self.final_acked_at = time.monotonic()
@@ -279,6 +287,7 @@ class Recorder:
         self._open_bag(f"{self.base_path}_{self.bag_index}")
         self.have.clear()
         self.pending.clear()
+        self.last_acked_step = -1
         self.waiting = True
         self.log.info(f"next run goes to {self.writer.path}")
 
@@ -294,7 +303,10 @@ class Recorder:
     def housekeeping(self) -> None:
         """Called from the main loop between executor wakeups."""
         now = time.monotonic()
-        if self.waiting and now - self._last_join >= self.join_period_s:
+        # JOIN while waiting for a run, and as a heartbeat inside a run whenever no tick came
+        # for a JOIN period (sim_clock tells a dead participant from one waiting for inputs)
+        if (self.waiting or now - self._last_tick >= self.join_period_s) \
+                and now - self._last_join >= self.join_period_s and not self.done:
             self._last_join = now
             self.send(KIND_JOIN)
         if self.writer is not None and not self.writer.closed:
