@@ -31,6 +31,7 @@ import time
 from typing import Callable
 
 JOIN_PERIOD_S = 0.2
+HOT_TIMEOUT_S = 0.02      # a hot wait that long with nothing: wait on everything once
 PENDING_LIMIT = 8
 DISCOVERY_RANGE_VAR = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 
@@ -53,7 +54,13 @@ def set_stamp(header, t_s: float) -> None:
 # --------------------------------------------------------------------------- spinning
 
 class Spinner:
-    """Single-threaded spin over one node's subscriptions and services (no executor)."""
+    """Single-threaded spin over one node's subscriptions and services (no executor).
+
+    Two wait sets: the *full* one (every subscription, every service) and a *hot* one (only
+    the subscriptions given to :meth:`set_hot`). A wake-up from either takes every message
+    waiting on *every* subscription, so a "cold" subscription (e.g. /clock, or the tick for a
+    participant whose step is started by a data input anyway) costs no wake-up of its own on
+    this 2-core machine, where each thread wake-up costs tens of microseconds of CPU."""
 
     def __init__(self, node):
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -62,7 +69,7 @@ class Spinner:
         self.node = node
         self.context = node.context
         self._gc = SignalHandlerGuardCondition(node.context)
-        self._n = None
+        self._hot_subs: list = []
         self.refresh()
 
     def refresh(self) -> None:
@@ -74,27 +81,46 @@ class Spinner:
         self._srvs = srvs
         self._srv_handles = [s.handle for s in srvs]
         self._ws = self._rclpy.WaitSet(len(subs), 1, 0, 0, len(srvs), 0, self.context.handle)
+        self.set_hot(self._hot_subs)
 
-    def spin_once(self, timeout_s: float) -> None:
-        ws = self._ws
-        ws.clear_entities()
-        for h in self._sub_handles:
-            ws.add_subscription(h)
-        for h in self._srv_handles:
-            ws.add_service(h)
+    def set_hot(self, subscriptions) -> None:
+        """Subscriptions (rclpy objects) the hot wait set waits on."""
+        self._hot_subs = list(subscriptions)
+        self._hot_handles = [s.handle for s in self._hot_subs]
+        self._ws_hot = self._rclpy.WaitSet(len(self._hot_handles), 1, 0, 0, 0, 0,
+                                           self.context.handle)
+
+    def spin_once(self, timeout_s: float, hot: bool = False) -> bool:
+        """Wait up to ``timeout_s`` (full or hot set), then run the callbacks of everything
+        waiting. True if any message was taken."""
+        if hot:
+            ws = self._ws_hot
+            ws.clear_entities()
+            for h in self._hot_handles:
+                ws.add_subscription(h)
+        else:
+            ws = self._ws
+            ws.clear_entities()
+            for h in self._sub_handles:
+                ws.add_subscription(h)
+            for h in self._srv_handles:
+                ws.add_service(h)
         ws.add_guard_condition(self._gc.handle)
         ws.wait(int(timeout_s * 1e9) if timeout_s >= 0 else -1)
+        took = False
         for h, msg_type, callback in self._subs:
             while True:
                 got = h.take_message(msg_type, False)
                 if got is None:
                     break
+                took = True
                 callback(got[0])
-        if self._srvs and ws.get_ready_entities("service"):
+        if not hot and self._srvs and ws.get_ready_entities("service"):
             self._serve()
         if not self.context.ok():
             from rclpy.executors import ExternalShutdownException
             raise ExternalShutdownException()
+        return took
 
     def _serve(self) -> None:
         for srv in self._srvs:
@@ -218,10 +244,14 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         self._ack_pub = self.create_publisher(LockstepAck, topics.LOCKSTEP_ACK,
                                               topics.qos_for(topics.LOCKSTEP_ACK))
         self._ack_publish = self._ack_pub.handle.publish
-        self.create_subscription(LockstepTick, topics.LOCKSTEP_TICK, self._on_tick,
-                                 topics.qos_for(topics.LOCKSTEP_TICK))
-        self.create_subscription(RunStatus, topics.RUN_STATUS, self._on_status,
-                                 topics.qos_for(topics.RUN_STATUS))
+        self._tick_sub = self.create_subscription(LockstepTick, topics.LOCKSTEP_TICK,
+                                                  self._on_tick,
+                                                  topics.qos_for(topics.LOCKSTEP_TICK))
+        self._hot = [self.create_subscription(RunStatus, topics.RUN_STATUS, self._on_status,
+                                              topics.qos_for(topics.RUN_STATUS))]
+        #: True: a tick starts this participant's step (the plant), so the tick is always
+        #: waited on; False: a data input does, and ticks are taken when that input wakes us
+        self.tick_starts_step = False
         self._required: list[str] = []
         self._pending: dict[str, dict] = {}
         self.have: dict[str, object] = {}
@@ -246,7 +276,9 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         if required:
             self._required.append(topic)
         handler = callback or (lambda msg, _t=topic: self._on_input(_t, msg))
-        return self.create_subscription(msg_type, topic, handler, self._topics.qos_for(topic))
+        sub = self.create_subscription(msg_type, topic, handler, self._topics.qos_for(topic))
+        self._hot.append(sub)
+        return sub
 
     def set_required(self, topics_: list[str]) -> None:
         self._required = list(topics_)
@@ -389,13 +421,28 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         raise NotImplementedError
 
     # -- loop --------------------------------------------------------------------------------
+    def _hot_ok(self) -> bool:
+        """May the next wait be on the hot set only? Only inside a run, while the next event is
+        a data input (not a tick we are waiting for)."""
+        if not self.running:
+            return False
+        for pend in self._pending.values():
+            if pend:
+                return False                   # inputs of the next step wait for their tick
+        return True
+
     def spin(self) -> int:
         self._spinner = spinner = Spinner(self)
+        hot = list(self._hot) + ([self._tick_sub] if self.tick_starts_step else [])
+        spinner.set_hot(hot)
         spin_once = spinner.spin_once
         monotonic = time.monotonic
         self._join(monotonic())
         try:
             while True:
+                if self._hot_ok():
+                    if spin_once(HOT_TIMEOUT_S, True):
+                        continue
                 spin_once(JOIN_PERIOD_S)
                 now = monotonic()
                 if now - self._last_tick >= JOIN_PERIOD_S and now - self._last_join >= JOIN_PERIOD_S:

@@ -19,6 +19,7 @@ class PlantNode(LockstepNode):
 
     def __init__(self):
         super().__init__("plant", NODE_SECTIONS["plant"])
+        self.tick_starts_step = True
         from dct_interfaces.msg import ActuatorOutput, EngineOutput, PlantState
         from dct_sim.physics.plant import Plant, PlantInputs
         from dct_sim.topics import ACTUATOR_OUTPUT, ENGINE_OUTPUT, PLANT_STATE, qos_for

@@ -78,8 +78,8 @@ class SimClock(_node_base()):  # type: ignore[misc]
                                                topics.qos_for(topics.LOCKSTEP_TICK))
         self._status_pub = self.create_publisher(RunStatus, topics.RUN_STATUS,
                                                  topics.qos_for(topics.RUN_STATUS))
-        self.create_subscription(LockstepAck, topics.LOCKSTEP_ACK, self._on_ack,
-                                 topics.qos_for(topics.LOCKSTEP_ACK))
+        self._ack_sub = self.create_subscription(LockstepAck, topics.LOCKSTEP_ACK, self._on_ack,
+                                                 topics.qos_for(topics.LOCKSTEP_ACK))
         self.create_subscription(PlantState, topics.PLANT_STATE, self._on_plant,
                                  topics.qos_for(topics.PLANT_STATE))
         self._clock_msg, self._tick_msg = Clock(), LockstepTick()
@@ -234,7 +234,9 @@ class SimClock(_node_base()):  # type: ignore[misc]
                 if now - last_status >= self.status_period_s:
                     last_status = now
                     self.publish_status()
-                spin_once(min(0.1, ack_timeout))
+                # hot: wake only for acks; PlantState(k) is taken with them (it was published
+                # before the plant's ack); wait on everything once every ack is in
+                spin_once(min(0.1, ack_timeout), bool(self.waiting))
                 continue
             k = self.k
             if repeat_final:
@@ -289,6 +291,7 @@ class SimClock(_node_base()):  # type: ignore[misc]
 
     def spin(self) -> int:
         spinner = Spinner(self)
+        spinner.set_hot([self._ack_sub])
         try:
             if not self._wait_for_participants(spinner.spin_once):
                 return self._finish(self._RS.STATE_FAILED, self.reason)
