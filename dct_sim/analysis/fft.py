@@ -7,15 +7,17 @@ resolution) and transformed. Amplitudes are single-sided and scaled by the windo
 gain, so a sinusoid of amplitude A reads A. The frequency resolution reported is 1/T (T the
 window length): two tones closer than that are not separated, and a tone is located within it.
 
-Peaks (scipy.signal.find_peaks) above ``--threshold`` x the largest, at least one resolution
-apart and above 1.5 resolutions (below that is trend residue), are matched to the nearest
-candidate source:
+Peaks (scipy.signal.find_peaks) are searched below and above 500 Hz separately (``--split``,
+as the paper's Figs. 13/14: the firing orders below are far stronger than the modes above);
+in each band those above ``--threshold`` x the band's largest, at least one resolution apart
+and above 1.5 resolutions (below that is trend residue) are matched to the nearest candidate
+source:
 
 * eigen-modes of the open-synchroniser powertrain (15 DOF) from ``dct_sim.analysis.eigen``,
   named ``mode N`` in the paper's Table 2 numbering (ascending, rigid-body modes included);
 * engine firing orders, when the recorded engine model is harmonic (EngineOutput.model):
   order n at n * w_e / 2 pi, n = multiples of (cylinders / 2), w_e the mean engine speed in
-  the window.
+  the window, up to the split frequency (500 Hz).
 
 The offset (peak minus candidate) is reported; a match is "within resolution" when
 |offset| <= resolution.
@@ -75,18 +77,42 @@ def spectrum(t_s, x, window: str = "hann", pad_factor: int = 8) -> Spectrum:
 
 
 def find_peaks(spec: Spectrum, max_peaks: int = 10, threshold: float = 0.05,
-               fmin_hz: float | None = None) -> list[tuple[float, float]]:
-    """[(freq_hz, amplitude)], strongest first, with parabolic interpolation between bins."""
+               fmin_hz: float | None = None, split_hz: float | None = 500.0
+               ) -> list[tuple[float, float]]:
+    """[(freq_hz, amplitude)], strongest first, with parabolic interpolation between bins.
+
+    With ``split_hz`` the spectrum is searched in two bands (below and above it, as the paper's
+    Figs. 13/14), each with ``threshold`` relative to its own largest peak and up to
+    ``max_peaks`` peaks: the engine orders below 500 Hz are far stronger than the modes above,
+    which a single threshold would hide.
+    """
+    import numpy as np
+
+    if fmin_hz is None:
+        fmin_hz = 1.5 * spec.resolution_hz
+    nyq = spec.sample_rate_hz / 2
+    if split_hz and fmin_hz < split_hz < nyq:
+        bands = [(fmin_hz, split_hz), (split_hz, nyq + spec.bin_hz)]
+    else:
+        bands = [(fmin_hz, nyq + spec.bin_hz)]
+    out: list[tuple[float, float]] = []
+    for lo_hz, hi_hz in bands:
+        out += _band_peaks(spec, lo_hz, hi_hz, max_peaks, threshold)
+    out.sort(key=lambda p: -p[1])
+    return out[:max_peaks * len(bands)]
+
+
+def _band_peaks(spec: Spectrum, lo_hz: float, hi_hz: float, max_peaks: int,
+                threshold: float) -> list[tuple[float, float]]:
     import numpy as np
     from scipy import signal
 
     amp = spec.amplitude
-    if fmin_hz is None:
-        fmin_hz = 1.5 * spec.resolution_hz
-    lo = int(np.searchsorted(spec.freq_hz, fmin_hz))
-    if lo >= amp.size - 2:
+    lo = int(np.searchsorted(spec.freq_hz, lo_hz))
+    hi = int(np.searchsorted(spec.freq_hz, hi_hz))
+    if hi - lo < 3:
         return []
-    region = amp[lo:]
+    region = amp[lo:hi]
     top = float(region.max())
     if top <= 0:
         return []
@@ -202,8 +228,8 @@ def nearest(freq_hz: float, modes: list[tuple[str, float]], orders: list[tuple[s
 
 # -- the analysis -------------------------------------------------------------------------------
 def analyse(bag: str, windows: list[str], config: str | None = None, units: str = "um",
-            min_window_s: float = 0.02, detrend_order: int = 3, max_peaks: int = 10,
-            threshold: float = 0.05, run_id: int | None = None, with_spectra: bool = False,
+            min_window_s: float = 0.02, detrend_order: int = 3, max_peaks: int = 6,
+            threshold: float = 0.05, split_hz: float | None = 500.0, run_id: int | None = None, with_spectra: bool = False,
             orders: str = "auto") -> dict[str, Any]:
     import numpy as np
 
@@ -237,10 +263,13 @@ def analyse(bag: str, windows: list[str], config: str | None = None, units: str 
         if units == "um":
             v = v * 1e6
         spec = spectrum(t, v)
-        peaks = find_peaks(spec, max_peaks=max_peaks, threshold=threshold)
+        peaks = find_peaks(spec, max_peaks=max_peaks, threshold=threshold, split_hz=split_hz)
         mask = (series.t_s >= win.start_s) & (series.t_s < win.end_s)
         we = float(np.mean(series.engine_speed_rad_s[mask])) if mask.any() else float("nan")
-        ords = order_candidates(we, cyl, spec.sample_rate_hz / 2) if use_orders else []
+        # firing orders are candidates below the split (500 Hz): the torque harmonics of the
+        # engine model above that are negligible, and dense high orders would match anything
+        ords = (order_candidates(we, cyl, min(split_hz or math.inf, spec.sample_rate_hz / 2))
+                if use_orders else [])
         entry: dict[str, Any] = {
             "start_s": round(win.start_s, 6), "end_s": round(win.end_s, 6),
             "resolution_hz": round(spec.resolution_hz, 4),
@@ -329,9 +358,13 @@ def add_arguments(parser) -> None:
                         help="extend windows shorter than this (s, default 0.02)")
     parser.add_argument("--detrend-order", type=int, default=3, metavar="N",
                         help="polynomial trend removed from the relative angle (default 3)")
-    parser.add_argument("--peaks", type=int, default=10, help="peaks reported per window")
+    parser.add_argument("--peaks", type=int, default=6,
+                        help="peaks reported per band and window (default 6)")
     parser.add_argument("--threshold", type=float, default=0.05,
-                        help="peaks below this fraction of the largest are ignored")
+                        help="peaks below this fraction of the band's largest are ignored")
+    parser.add_argument("--split", type=float, default=500.0, metavar="HZ",
+                        help="search peaks below and above HZ separately (default 500, as the "
+                             "paper's Figs. 13/14; 0 = one band)")
     parser.add_argument("--orders", choices=("auto", "on", "off"), default="auto",
                         help="match firing orders: auto = when the engine model is harmonic")
     parser.add_argument("--run-id", type=int, help="run to analyse (default: the longest)")
@@ -344,6 +377,7 @@ def run(args) -> int:
     res = analyse(args.bag, windows, config=args.config, units=args.units,
                   min_window_s=args.min_window, detrend_order=args.detrend_order,
                   max_peaks=args.peaks, threshold=args.threshold, run_id=args.run_id,
+                  split_hz=args.split or None,
                   with_spectra=bool(args.out), orders=args.orders)
     if args.out:
         _write_out(res, Path(args.out))

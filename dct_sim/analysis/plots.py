@@ -11,7 +11,8 @@ are overlaid, first bag solid, second dashed):
                                    cone-stuck intervals shaded - Figs. 8 / 11
 * ``fig12_relative_vibration.png`` sleeve relative vibration in the sync and indexing windows
                                    (one row per run)        - Fig. 12
-* ``fig13_spectra.png``            its amplitude spectra, peaks and eigen-modes marked - Fig. 13
+* ``fig13_spectra.png``            its amplitude spectra (log scale), peaks and eigen-modes
+                                   marked - Fig. 13
 * ``fig14_spectra_below_500hz.png`` the < 500 Hz close-up with firing orders marked  - Fig. 14
 
 Time axes are simulated time in ms; phase changes of the first run are marked by dotted lines
@@ -208,6 +209,12 @@ def _fig_spectra(plt, runs, results, out: Path, fmax: float | None, name: str,
                         ax.axvline(f, color=f"C{i}", lw=0.6, ls="-.", alpha=0.5)
                         ax.text(f, 0, oname, rotation=90, fontsize=6, va="bottom", color=f"C{i}")
             top = hi
+        if fmax is None and ax.lines:
+            # full range: log amplitude, so the modes above 500 Hz show beside the orders below
+            ymax = max(float(np.nanmax(line.get_ydata())) for line in ax.lines)
+            if ymax > 0:
+                ax.set_yscale("log")
+                ax.set_ylim(ymax * 1e-5, ymax * 3)
         if top is not None:
             for mname, f in modes:
                 if 0 < f <= top:
