@@ -1,0 +1,71 @@
+"""Helpers for the node, lockstep, run and foreign-TCU tests (no tests here).
+
+Every process is started through conftest's ``procs``/``module_procs`` (own process group,
+always stopped at teardown) with the ``ros2 run`` executables (``rosenv.node_executable``).
+"""
+from __future__ import annotations
+
+import re
+import time
+from pathlib import Path
+
+from dct_sim import rosenv
+
+NODES = ("engine", "actuator", "plant", "tcu", "sim_clock")
+PARTICIPANTS = ("engine", "actuator", "plant", "tcu")
+RATE = re.compile(r"\[(\d+) steps in ([0-9.]+) s wall, (\d+) steps/s(?:, (\d+) overruns)?\]")
+
+
+def node_argv(name: str, *params: str) -> list[str]:
+    argv = [str(rosenv.node_executable(name)), "--ros-args"]
+    for p in params:
+        argv += ["-p", p]
+    return argv
+
+
+def start_node(procs, name: str, *params: str, label: str | None = None):
+    return procs.start(node_argv(name, *params), name=label or name)
+
+
+def start_recorder(procs, bag: Path, *params: str):
+    return start_node(procs, "recorder", f"bag_path:={bag}", *params)
+
+
+def participants_param(names) -> str:
+    return "participants:=[" + ",".join(names) + "]"
+
+
+def run_clock(procs, *params: str, timeout: float = 120.0):
+    """Start sim_clock, wait for it; (exit code, stdout, stderr)."""
+    clock = start_node(procs, "sim_clock", *params)
+    code = clock.wait(timeout)
+    if code is None:
+        raise AssertionError(f"sim_clock did not finish in {timeout} s:\n{clock.describe()}")
+    return code, clock.stdout(), clock.stderr()
+
+
+def wait_joined(observer, names, timeout: float = 30.0) -> set[str]:
+    """Wait (with an in-process observer) until every name has sent a JOIN."""
+    from dct_interfaces.msg import LockstepAck
+    from dct_sim import topics as T
+    seen: set[str] = set()
+
+    def cb(msg):
+        if msg.kind == 0:
+            seen.add(msg.participant)
+    sub = observer.node.create_subscription(LockstepAck, T.LOCKSTEP_ACK, cb,
+                                            T.qos_for(T.LOCKSTEP_ACK))
+    try:
+        observer.spin_until(lambda: set(names) <= seen, timeout)
+    finally:
+        observer.node.destroy_subscription(sub)
+    return seen
+
+
+def wait_until(predicate, timeout: float, step: float = 0.05) -> bool:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(step)
+    return True
