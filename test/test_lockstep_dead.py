@@ -1,0 +1,45 @@
+"""A participant killed mid-run (SIGKILL): sim_clock fails the run within ack_timeout_s, naming
+the dead node and the step, and tells the live-but-waiting ones apart (their JOIN heartbeat)."""
+from __future__ import annotations
+
+import signal
+import time
+
+import pytest
+
+from conftest import no_traceback
+from test_nodes_support import PARTICIPANTS, participants_param, start_node
+
+pytest.importorskip("dct_interfaces.msg", reason="dct_interfaces not built (run ./setup.sh)")
+
+
+def test_dead_participant_is_named(procs, ros_observer):
+    from dct_interfaces.msg import RunStatus
+    from dct_sim import topics as T
+    nodes = {n: start_node(procs, n) for n in PARTICIPANTS}
+    states = []
+    sub = ros_observer.node.create_subscription(RunStatus, T.RUN_STATUS, states.append,
+                                                T.qos_for(T.RUN_STATUS))
+    try:
+        clock = start_node(procs, "sim_clock", participants_param(PARTICIPANTS),
+                           "ack_timeout_s:=1.0")
+        assert ros_observer.spin_until(
+            lambda: any(s.state == RunStatus.STATE_RUNNING for s in states), 60), clock.describe()
+        time.sleep(0.5)
+        nodes["actuator"].signal_group(signal.SIGKILL)
+        t_kill = time.monotonic()
+        assert ros_observer.spin_until(
+            lambda: any(s.state == RunStatus.STATE_FAILED for s in states), 10), clock.describe()
+        detected = time.monotonic() - t_kill
+        assert clock.wait(10) == 1, clock.describe()
+    finally:
+        ros_observer.node.destroy_subscription(sub)
+    failed = [s for s in states if s.state == RunStatus.STATE_FAILED][-1]
+    assert detected < 2.0, f"failure noticed after {detected:.2f} s"
+    assert "actuator (no acknowledgement or heartbeat" in failed.reason, failed.reason
+    assert f"step {failed.step}" in failed.reason
+    assert "plant (alive, waiting for its inputs)" in failed.reason, failed.reason
+    assert failed.reason in clock.stderr()
+    for name in ("engine", "plant", "tcu"):
+        assert nodes[name].running(), nodes[name].describe()    # they wait for the next run
+    assert no_traceback([clock.stderr()] + [nodes[n].stderr() for n in ("engine", "plant", "tcu")])
