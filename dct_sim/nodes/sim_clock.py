@@ -180,8 +180,11 @@ class SimClock(_node_base()):  # type: ignore[misc]
             if len(present) == len(wanted):
                 newest = max(self.first_seen.get(n, t0) for n in wanted)
                 lockstep_n = sum(1 for n in wanted if self.seen[n])
-                if now - newest >= self.settle_s and \
-                        self._tick_pub.get_subscription_count() >= lockstep_n:
+                # every lockstep participant's tick reader matched -- or, for participants that
+                # need no ticks (a foreign TCU driven by PlantState alone), a longer settle time
+                settled = now - newest >= self.settle_s
+                matched = self._tick_pub.get_subscription_count() >= lockstep_n
+                if settled and (matched or now - newest >= max(2.0, 4 * self.settle_s)):
                     self.lockstep = tuple(n for n in wanted if self.seen[n])
                     return True
             if now - t0 > self.participant_timeout_s:
