@@ -382,6 +382,7 @@ def main(argv: list[str] | None = None) -> int:
             rec.close_bag()
             try:
                 rec.send(KIND_LEAVE)
+                time.sleep(0.05)       # let DDS deliver it before the participant goes away
             except Exception:  # noqa: BLE001
                 pass
         if node is not None:
