@@ -1,0 +1,103 @@
+"""`dct-sim run` end to end: every node its own process, summary equal to `dct-sim reference`'s
+(same format, same events), an existing bag refused, Ctrl-C stops every child (exit 130)."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import VENV_BIN, no_traceback
+from dct_sim.config import load_config
+from dct_sim.cosim import simulate
+from test_nodes_support import wait_until
+
+pytest.importorskip("dct_interfaces.msg", reason="dct_interfaces not built (run ./setup.sh)")
+
+DCT_SIM = str(VENV_BIN / "dct-sim")
+
+
+def without_wall(summary: dict) -> dict:
+    return {k: v for k, v in summary.items() if k != "wall_time_s"}
+
+
+def test_run_default_scenario_matches_reference(procs, tmp_path):
+    out, summary = tmp_path / "bags" / "paper", tmp_path / "summary.json"
+    env = {k: v for k, v in os.environ.items() if k != "ROS_DOMAIN_ID"}   # its own domain
+    child = procs.start([DCT_SIM, "run", "--out", str(out), "--summary-json", str(summary)],
+                        env=env, name="dct-sim-run")
+    assert child.wait(240) == 0, child.describe()
+    assert "ROS_DOMAIN_ID=" in child.stderr() and "private to this run" in child.stderr()
+    assert "steps/s" in child.stderr() and "phase" in child.stderr()      # progress lines
+    got = json.loads(summary.read_text())
+    ref = simulate(load_config()).summary()
+    assert set(got) == set(ref)
+    assert without_wall(got) == json.loads(json.dumps(without_wall(ref)))
+    assert "lockup_s" in child.stdout() and (out / "metadata.yaml").is_file()
+    assert no_traceback([child.stdout(), child.stderr()])
+
+
+def test_run_harmonic_engine(procs, tmp_path):
+    summary = tmp_path / "harmonic.json"
+    child = procs.start([DCT_SIM, "run", "--engine", "harmonic", "--macro-step", "0.001",
+                         "--out", str(tmp_path / "h"), "--summary-json", str(summary), "--quiet"],
+                        name="dct-sim-run")
+    assert child.wait(240) == 0, child.describe()
+    got = json.loads(summary.read_text())
+    ref = simulate(load_config(), "harmonic", 0.001).summary()
+    assert got["engine"] == "harmonic"
+    assert without_wall(got) == json.loads(json.dumps(without_wall(ref)))
+
+
+def test_run_refuses_existing_bag(procs, tmp_path):
+    out = tmp_path / "exists"
+    out.mkdir()
+    child = procs.start([DCT_SIM, "run", "--out", str(out)], name="dct-sim-run")
+    assert child.wait(60) == 2
+    lines = [x for x in child.stderr().splitlines() if x.strip()]
+    assert len(lines) == 1 and "already exists" in lines[0]
+
+
+def _children_of(pid: int) -> list[int]:
+    kids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                kids.append(int(entry.name))
+    return kids
+
+
+def _alive(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+@pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_interrupt_stops_every_child(procs, tmp_path, sig, code):
+    out = tmp_path / "interrupted"
+    child = procs.start([DCT_SIM, "run", "--out", str(out)], name="dct-sim-run")
+    assert wait_until(lambda: "steps/s" in child.stderr() or not child.running(), 120), \
+        child.describe()
+    assert child.running(), child.describe()
+    # the run's own python process: the console script may have re-executed itself
+    kids = _children_of(child.pid)
+    assert len(kids) >= 6, kids
+    t0 = time.monotonic()
+    os.kill(child.pid, sig)
+    assert child.wait(5) == code, child.describe()
+    assert wait_until(lambda: not any(_alive(k) for k in kids), 3.0 - (time.monotonic() - t0))
+    assert time.monotonic() - t0 < 3.0
+    assert "interrupted" in child.stderr()
+    assert no_traceback([child.stderr()])
+    assert (out / "metadata.yaml").is_file()        # the recorder finalized the bag
