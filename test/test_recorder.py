@@ -194,3 +194,21 @@ def test_existing_bag_is_a_one_line_error(procs, tmp_path):
     err = rec.stderr().strip().splitlines()
     assert err and "already exists" in err[-1]
     assert no_traceback([rec.stderr()])
+
+
+def test_after_final_continue_records_each_run_into_its_own_bag(procs, tmp_path, ros_domain_id):
+    bag = tmp_path / "series"
+    rec = start_recorder(procs, bag, "after_final:=continue", "final_linger_s:=0.3")
+    for run_id in (11, 12):
+        pub = start_publisher(procs, tmp_path / f"pub{run_id}.json", "--steps", "300",
+                              "--lockstep", "--participant", "recorder", "--run-id", str(run_id))
+        assert pub.wait(60) == 0, pub.describe() + rec.describe()
+    assert wait_for(lambda: durable_count(tmp_path / "series_2") >= 1500, 10), rec.describe()
+    assert rec.running()
+    assert rec.stop(signal.SIGINT, timeout=5) == 0
+    for path, run_id in ((bag, 11), (tmp_path / "series_2", 12)):
+        counts, steps = decoded_counts(path)
+        assert all(counts[t] == 300 for t in T.LOCKSTEP_DATA_TOPICS), (path, counts)
+        assert steps[T.PLANT_STATE] == list(range(300))
+        runs = {o.run_id for m, o in BagReader(path).decoded([T.PLANT_STATE])}
+        assert runs == {run_id}

@@ -119,6 +119,7 @@ class Recorder:
         self.pending: dict[tuple[int, int], tuple[bool, int]] = {}  # unacked tick -> (final, stamp)
         self.acked = 0
         self.last_acked_step = -1         # in self.run_id; steps are acknowledged in order
+        self.finished_runs: set[int] = set()   # their late ticks are ignored
         self._last_tick = 0.0
         self.final_acked_at: float | None = None
         self.final_run: int | None = None
@@ -225,7 +226,7 @@ class Recorder:
 
     # -- lockstep -----------------------------------------------------------------------------
     def _on_tick(self, tick: cdr.TickFields) -> None:
-        if not self.lockstep:
+        if not self.lockstep or tick.run_id in self.finished_runs:
             return
         if self.run_id is not None and tick.run_id != self.run_id:
             if self.final_run == self.run_id or self.final_acked_at is not None:
@@ -276,6 +277,8 @@ class Recorder:
             self._finish_requested = True
 
     def _finish_run(self) -> None:
+        if self.run_id is not None:
+            self.finished_runs.add(self.run_id)
         self.final_acked_at = None
         self._finish_requested = False
         if self.after_final == "exit":
@@ -288,6 +291,8 @@ class Recorder:
         self.have.clear()
         self.pending.clear()
         self.last_acked_step = -1
+        self.run_id = None
+        self.final_run = None
         self.waiting = True
         self.log.info(f"next run goes to {self.writer.path}")
 
