@@ -142,7 +142,7 @@ def test_reader_reads_a_rosbags_written_bag(tmp_path):
 
 def test_truncated_file_yields_every_complete_chunk(tmp_path):
     path = tmp_path / "cut"
-    w = BagWriter(path, chunk_size=4096)
+    w = BagWriter(path, chunk_size=4096, metadata_period_s=0.0)
     cid = w.add_topic(T.ENGINE_OUTPUT, T.TOPIC_TYPES[T.ENGINE_OUTPUT], [T.DATA_QOS])
     runs = list(synthetic_run(SyntheticSpec(duration_s=0.02)))
     for ns, m in runs:
