@@ -69,4 +69,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # run as `python -m dct_sim.cli`: use the importable module, so that the UserError the
+    # subcommands raise is the class main() catches
+    from dct_sim import cli as _cli
+    sys.exit(_cli.main())
