@@ -39,11 +39,14 @@ class ActuatorNode(LockstepNode):
         self.model = Actuator(self.config.hydraulics)
         self._inputs = ActuatorInputs
         self._plant_topic, self._cmd_topic = PLANT_STATE, TCU_COMMAND
-        self.add_input(PLANT_STATE, PlantState)
+        # PlantState(k) comes before ActuatorCommand(k) (the TCU computes from it): taken when
+        # the command wakes the actuator
+        self.add_input(PLANT_STATE, PlantState, hot=False)
         self.add_input(TCU_COMMAND, ActuatorCommand, required=False, callback=self._on_command)
         self._pub = self.create_publisher(ActuatorOutput, ACTUATOR_OUTPUT, qos_for(ACTUATOR_OUTPUT))
         self._publish = self._pub.handle.publish
         self._msg = ActuatorOutput()
+        self.add_output(self._publish, self._msg)
         self.latest_command = None
         self.reset()
 
@@ -68,6 +71,10 @@ class ActuatorNode(LockstepNode):
             if participants is None:
                 return False                   # RunStatus of this run not here yet
             self.tcu_lockstep = "tcu" in participants
+        return not self.tcu_lockstep or self._cmd_topic in self.have
+
+    def hot_inputs_complete(self) -> bool:
+        # the command wakes the actuator only when it comes from a lockstep TCU
         return not self.tcu_lockstep or self._cmd_topic in self.have
 
     def compute(self, k: int, inputs: dict) -> None:

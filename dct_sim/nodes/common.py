@@ -214,6 +214,27 @@ def use_sim_time(node) -> None:
         node.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
 
 
+class _TickClock:
+    """Looks like rosgraph_msgs/Clock to rclpy's TimeSource."""
+    __slots__ = ("clock",)
+
+    def __init__(self, stamp):
+        self.clock = stamp
+
+
+def clock_from_ticks(node) -> bool:
+    """With ``use_sim_time``, drive the node's ROS clock from the lockstep ticks (stamp t_k,
+    the same value sim_clock publishes on /clock together with the tick) instead of a /clock
+    subscription of its own: one DDS delivery less per step and participant. True if done."""
+    ts = getattr(node, "_time_source", None)
+    sub = getattr(ts, "_clock_sub", None)
+    if ts is None or sub is None or not hasattr(ts, "clock_callback"):
+        return False
+    node.destroy_subscription(sub)
+    ts._clock_sub = None
+    return True
+
+
 # --------------------------------------------------------------------------- participants
 
 def _node_base():
@@ -238,6 +259,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         self.config = declare_config(self, sections, extra=("physics", *extra_params)) \
             if sections else None
         use_sim_time(self)
+        self._clock_from_tick = clock_from_ticks(self)
         self._ack_msg = LockstepAck()
         self._ack_msg.participant = self.role
         self._ack_msg.lockstep = True
@@ -253,6 +275,8 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         #: waited on; False: a data input does, and ticks are taken when that input wakes us
         self.tick_starts_step = False
         self._required: list[str] = []
+        self._cold_inputs: list[str] = []
+        self._outputs: list = []
         self._pending: dict[str, dict] = {}
         self.have: dict[str, object] = {}
         self.run_id: int | None = None       # current (or last) run
@@ -270,14 +294,22 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         self._spinner: Spinner | None = None
 
     # -- inputs --------------------------------------------------------------------------
-    def add_input(self, topic: str, msg_type, required: bool = True, callback=None):
-        """Subscribe an input topic whose messages carry ``run_id`` and ``step``."""
+    def add_input(self, topic: str, msg_type, required: bool = True, callback=None,
+                  hot: bool = True):
+        """Subscribe an input topic whose messages carry ``run_id`` and ``step``.
+
+        ``hot`` false: the input does not wake the node by itself -- it is taken when another
+        input (the one that usually comes last in a step) does; only if that one is there and
+        this one is not does the node wait on everything."""
         self._pending[topic] = {}
         if required:
             self._required.append(topic)
+        if not hot:
+            self._cold_inputs.append(topic)
         handler = callback or (lambda msg, _t=topic: self._on_input(_t, msg))
         sub = self.create_subscription(msg_type, topic, handler, self._topics.qos_for(topic))
-        self._hot.append(sub)
+        if hot:
+            self._hot.append(sub)
         return sub
 
     def set_required(self, topics_: list[str]) -> None:
@@ -312,6 +344,8 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
     # -- lockstep ------------------------------------------------------------------------
     def _on_tick(self, msg) -> None:
         self._last_tick = time.monotonic()
+        if self._clock_from_tick:
+            self._time_source.clock_callback(_TickClock(msg.header.stamp))
         r, k = msg.run_id, msg.step
         if r != self.run_id:
             if r in self._ended_runs or k != 0:
@@ -323,10 +357,14 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
             self.reset()
         elif not self.running:
             return                             # ticks of a run we have finished
-        if k == self.k and self.done:
-            if msg.final:                      # the master's late "that was the last step"
+        if k == self.k:
+            # a repeated tick: the master's late "that was the last step" (final), or a
+            # re-send because the step stalled (a reader matched after our first publish)
+            self._republish(k)
+            if self.done:
                 self._ack(k)
-                self._end_run()
+                if msg.final:
+                    self._end_run()
             return
         if k != self.k + 1:
             self.rejected += 1
@@ -364,6 +402,15 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
     def ready(self) -> bool:
         """Extra condition before ``compute`` (default: none)."""
         return True
+
+    def add_output(self, publish, msg) -> None:
+        """Register an output (publish function, its preallocated message) for re-sending."""
+        self._outputs.append((publish, msg))
+
+    def _republish(self, k: int) -> None:
+        for publish, msg in self._outputs:
+            if msg.run_id == self.run_id and msg.step == k:
+                publish(msg)
 
     def _ack(self, k: int) -> None:
         m = self._ack_msg
@@ -429,7 +476,17 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         for pend in self._pending.values():
             if pend:
                 return False                   # inputs of the next step wait for their tick
+        if not self.done:
+            have = self.have
+            for topic in self._cold_inputs:
+                if topic not in have:
+                    # a cold input is late: wait on everything if the hot ones are all here
+                    return not self.hot_inputs_complete()
         return True
+
+    def hot_inputs_complete(self) -> bool:
+        """Are all inputs that wake the node there (so a missing cold one must be waited for)?"""
+        return all(t in self.have for t in self._required if t not in self._cold_inputs)
 
     def spin(self) -> int:
         self._spinner = spinner = Spinner(self)

@@ -30,6 +30,7 @@ class EngineNode(LockstepNode):
         self._pub = self.create_publisher(EngineOutput, ENGINE_OUTPUT, qos_for(ENGINE_OUTPUT))
         self._publish = self._pub.handle.publish
         self._msg = EngineOutput()
+        self.add_output(self._publish, self._msg)
         self._msg.model = self.model.model
         self.reset()
 

@@ -26,11 +26,14 @@ class PlantNode(LockstepNode):
         self._plant_cls, self._inputs = Plant, PlantInputs
         self._plants: dict[float, object] = {}
         self._e_topic, self._a_topic = ENGINE_OUTPUT, ACTUATOR_OUTPUT
-        self.add_input(ENGINE_OUTPUT, EngineOutput)
+        # EngineOutput(k) comes before ActuatorOutput(k) (the actuator waits for the TCU): it
+        # is taken when ActuatorOutput wakes the plant (no wake-up of its own)
+        self.add_input(ENGINE_OUTPUT, EngineOutput, hot=False)
         self.add_input(ACTUATOR_OUTPUT, ActuatorOutput)
         self._pub = self.create_publisher(PlantState, PLANT_STATE, qos_for(PLANT_STATE))
         self._publish = self._pub.handle.publish
         self._msg = PlantState()
+        self.add_output(self._publish, self._msg)
         self._has_impulse = hasattr(self._msg, "lockup_impulse_nm")
         self._names: dict[tuple, list] = {}
         self.model = self._plant(self.config.scenario.macro_step_s)   # built now, not at tick 0

@@ -211,6 +211,7 @@ class SimClock(_node_base()):  # type: ignore[misc]
         m.step, m.final = k, final
         m.header.stamp.sec, m.header.stamp.nanosec = c.sec, c.nanosec
         self.k, self.final_sent, self.step_done = k, final, False
+        self._resent = False
         self.waiting = set(self.lockstep)
         self.plant_wanted = self._plant_in and want_plant
         self._tick_publish(m)
@@ -223,6 +224,7 @@ class SimClock(_node_base()):  # type: ignore[misc]
         self.state = RS.STATE_RUNNING
         self.publish_status()
         realtime, h, ack_timeout = self.realtime, self.h, self.ack_timeout_s
+        retick_s = min(0.5, ack_timeout / 3)
         monotonic = time.monotonic
         t_start = self.t_run_start = monotonic()
         last_status = t_start
@@ -234,6 +236,12 @@ class SimClock(_node_base()):  # type: ignore[misc]
                 now = monotonic()
                 if now - t_tick > ack_timeout:
                     return self._dead(now)
+                if now - t_tick > retick_s and not self._resent:
+                    # stalled: a participant's reader may have matched a writer only after
+                    # the step's first messages went out (DDS discovery at start-up); the tick
+                    # again makes every participant re-send its outputs of this step
+                    self._resent = True
+                    self._tick_publish(self._tick_msg)
                 if now - last_status >= self.status_period_s:
                     last_status = now
                     self.publish_status()

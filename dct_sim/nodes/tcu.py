@@ -27,6 +27,7 @@ class TcuNode(LockstepNode):
         self._pub = self.create_publisher(ActuatorCommand, TCU_COMMAND, qos_for(TCU_COMMAND))
         self._publish = self._pub.handle.publish
         self._msg = ActuatorCommand()
+        self.add_output(self._publish, self._msg)
         self.reset()
 
     def reset(self) -> None:
