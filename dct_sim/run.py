@@ -250,12 +250,18 @@ def run(args) -> int:
         n_max = RunClock(config, h).n_max
         last_line = 0.0
         failed: dict[str, int] = {}
+        died_at = None
         while True:
             watcher.spin(0.1)
             codes = nodes.poll()
             failed = {n: c for n, c in codes.items() if c != 0}
-            if "sim_clock" in codes or failed:
+            if "sim_clock" in codes:
                 break
+            if failed:
+                # a node died: sim_clock notices (ack_timeout_s) and says which and where
+                died_at = died_at or time.monotonic()
+                if time.monotonic() - died_at > 5.0:
+                    break
             now = time.monotonic()
             if not args.quiet and now - last_line >= 0.5:
                 last_line = now
@@ -301,14 +307,18 @@ def _report(args, nodes, codes, status, out, engine, h, wall, summary_path, log_
     failed = {n: c for n, c in codes.items() if c != 0}
     if failed or codes.get("sim_clock") is None:
         reason = status.reason if status is not None and status.reason else ""
-        who = ", ".join(f"{n} (exit {c})" for n, c in failed.items()) or "sim_clock did not finish"
-        print(f"dct-sim run: failed: {who}" + (f": {reason}" if reason else ""), file=sys.stderr)
+        dead = {n: c for n, c in failed.items() if n != "sim_clock"}
+        who = ", ".join(f"{n} ({'killed by signal ' + str(-c) if c < 0 else 'exit ' + str(c)})"
+                        for n, c in dead.items()) or ("sim_clock" if failed else
+                                                      "sim_clock did not finish")
+        bag = f"bag {out}" + ("" if out.exists() else " (not written)")
+        print(f"dct-sim run: failed: {who}" + (f": {reason}" if reason else "") + f"; {bag}",
+              file=sys.stderr)
         for n in failed:
             tail = nodes.tail(n)
             if tail:
                 print(f"  last lines of {n} ({nodes.logs[n]}):\n{tail}", file=sys.stderr)
-        print(f"dct-sim run: bag {out} {'kept' if out.exists() else 'not written'}; node logs in "
-              f"{log_dir}", file=sys.stderr)
+        print(f"  node logs in {log_dir}", file=sys.stderr)
         return 1
     from dct_sim.bags.series import SeriesError, series_from_bag
     try:

@@ -101,3 +101,19 @@ def test_interrupt_stops_every_child(procs, tmp_path, sig, code):
     assert "interrupted" in child.stderr()
     assert no_traceback([child.stderr()])
     assert (out / "metadata.yaml").is_file()        # the recorder finalized the bag
+
+
+def test_dead_node_reported_in_one_line(procs, tmp_path):
+    out = tmp_path / "dead"
+    child = procs.start([DCT_SIM, "run", "--out", str(out)], name="dct-sim-run")
+    assert wait_until(lambda: "steps/s" in child.stderr() or not child.running(), 120), \
+        child.describe()
+    plant = [k for k in _children_of(child.pid)
+             if b"dct-sim-plant" in Path(f"/proc/{k}/cmdline").read_bytes()]
+    assert plant, _children_of(child.pid)
+    os.kill(plant[0], signal.SIGKILL)
+    assert child.wait(30) == 1, child.describe()
+    first = [x for x in child.stderr().splitlines() if x.startswith("dct-sim run: failed")]
+    assert first, child.stderr()
+    assert "plant" in first[0] and "step" in first[0] and str(out) in first[0], first[0]
+    assert no_traceback([child.stderr()])
