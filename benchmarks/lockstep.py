@@ -10,8 +10,9 @@ physics step skipped). Physics on: the paper's scenario, cut at ``--steps`` step
 ``scenario.end_time_s``. The nodes are started once per mode (long-lived, as in a user's
 terminals); each run is one ``sim_clock`` process, and the rate is the one it reports (steps
 over the wall time from tick 0 to the last acknowledgement, start-up excluded).
-``--profile DIR``: py-spy (if installed, $PY_SPY or on PATH) records every node of the physics-on
-runs into DIR/<node>.txt (top functions).
+``--profile DIR``: py-spy (if installed: $PY_SPY or on PATH) records every participant during the
+first physics-on run into DIR/<node>.raw and prints the top frames (self time) per node
+(DIR/summary.txt). Profiling slows the run down; its rate is not representative.
 """
 from __future__ import annotations
 
@@ -38,14 +39,47 @@ def start(name: str, params: list[str], env: dict, log_dir: Path, profile: Path 
     argv = [str(rosenv.node_executable(name, env)), "--ros-args"]
     for p in params:
         argv += ["-p", p]
-    if profile is not None:
-        spy = os.environ.get("PY_SPY") or shutil.which("py-spy")
-        if spy:
-            argv = [spy, "record", "--format", "raw", "--rate", "200", "-o",
-                    str(profile / f"{name}.raw"), "--"] + argv
     log = open(log_dir / f"{name}.log", "wb")
     return subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT,
                             stdin=subprocess.DEVNULL, start_new_session=True)
+
+
+def attach_profilers(nodes: list, names: list[str], profile: Path) -> list:
+    """py-spy (``$PY_SPY`` or on PATH) attached to each running node (by pid: the venv's
+    bootstrapper re-executes Python, so py-spy cannot start the node itself)."""
+    spy = os.environ.get("PY_SPY") or shutil.which("py-spy")
+    if not spy:
+        print("  (--profile: py-spy not found; pip install py-spy, or set PY_SPY)")
+        return []
+    spies = []
+    for p, name in zip(nodes, names):
+        spies.append(subprocess.Popen(
+            [spy, "record", "--nonblocking", "--format", "raw", "--rate", "250", "--pid",
+             str(p.pid), "-o", str(profile / f"{name}.raw")], stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL, start_new_session=True))
+    time.sleep(1.0)
+    return spies
+
+
+def summarize_profiles(profile: Path, top: int = 8) -> None:
+    """Self time per frame, per node, into profile/summary.txt (and printed)."""
+    import collections
+    lines = []
+    for raw in sorted(profile.glob("*.raw")):
+        counts: collections.Counter = collections.Counter()
+        total = 0
+        for line in raw.read_text().splitlines():
+            stack, _, n = line.rpartition(" ")
+            if not n.isdigit():
+                continue
+            counts[stack.split(";")[-1] or "(native)"] += int(n)
+            total += int(n)
+        lines.append(f"{raw.stem}: {total} samples")
+        for frame, n in counts.most_common(top):
+            lines.append(f"  {100 * n / max(total, 1):5.1f} %  {frame}")
+    text = "\n".join(lines)
+    (profile / "summary.txt").write_text(text + "\n")
+    print(text)
 
 
 def stop(procs: list[subprocess.Popen]) -> None:
@@ -69,14 +103,19 @@ def mode(physics: bool, steps: int, runs: int, fifth: str, env: dict, work: Path
     h = 1e-4
     off = [] if physics else ["physics:=false"]
     participants = ["engine", "actuator", "plant", "tcu"] + ([fifth] if fifth != "none" else [])
-    nodes = [start(n, off, env, work, profile) for n in participants[:4]]
-    if fifth == "recorder":
-        nodes.append(start("recorder", [f"bag_path:={work / ('bag-' + str(physics))}",
-                                        "after_final:=continue", "compression:=none"], env, work,
-                           profile))
+    nodes = [start(n, off, env, work) for n in participants[:4]]
     rates = []
+    spies = []
     try:
         for i in range(runs):
+            rec = None
+            if fifth == "recorder":        # one bag per run
+                rec = start("recorder", [f"bag_path:={work / f'bag-{physics}-{i}'}",
+                                         "compression:=none"], env, work)
+            if profile is not None and i == 0:
+                time.sleep(3.0)            # started (imports, parameters) before attaching
+                spies = attach_profilers(nodes + ([rec] if rec else []),
+                                         participants, profile)
             params = ["participants:=[" + ",".join(participants) + "]",
                       f"scenario.end_time_s:={(steps - 0.5) * h!r}",
                       "scenario.end_after_lockup_s:=1.0"]
@@ -87,6 +126,21 @@ def mode(physics: bool, steps: int, runs: int, fifth: str, env: dict, work: Path
             if clock.returncode != 0 or not m:
                 raise SystemExit(f"sim_clock failed ({clock.returncode}):\n{text}")
             rates.append(float(m.group(1)) / float(m.group(2)))
+            if rec is not None:
+                try:
+                    rec.wait(timeout=20)
+                except subprocess.TimeoutExpired:
+                    stop([rec])
+            if spies:
+                for spy in spies:
+                    spy.send_signal(signal.SIGINT)
+                for spy in spies:
+                    try:
+                        spy.wait(timeout=20)
+                    except subprocess.TimeoutExpired:
+                        spy.kill()
+                spies = []
+                summarize_profiles(profile)
             print(f"  physics {'on ' if physics else 'off'} run {i + 1}: {m.group(1)} steps in "
                   f"{m.group(2)} s = {rates[-1]:.0f} steps/s", flush=True)
     finally:

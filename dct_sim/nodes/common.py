@@ -263,6 +263,9 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         self._ack_msg = LockstepAck()
         self._ack_msg.participant = self.role
         self._ack_msg.lockstep = True
+        # LockstepAck.rejected_messages (if the message has it): this participant's count,
+        # summed by sim_clock into RunStatus.rejected_messages
+        self._ack_counts = hasattr(self._ack_msg, "rejected_messages")
         self._ack_pub = self.create_publisher(LockstepAck, topics.LOCKSTEP_ACK,
                                               topics.qos_for(topics.LOCKSTEP_ACK))
         self._ack_publish = self._ack_pub.handle.publish
@@ -353,6 +356,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
             if self.running:
                 self._end_run()
             self.run_id, self.running, self.k, self.done = r, True, -1, True
+            self.rejected = 0                  # counted per run
             self.h = msg.macro_step_s
             self.reset()
         elif not self.running:
@@ -415,6 +419,8 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
     def _ack(self, k: int) -> None:
         m = self._ack_msg
         m.run_id, m.step, m.kind = self.run_id, k, 1
+        if self._ack_counts:
+            m.rejected_messages = self.rejected
         set_stamp(m.header, self.t_k)
         self._ack_publish(m)
 

@@ -33,6 +33,7 @@ from dct_sim.nodes.common import ROLES, Spinner, Terminated, main_entry, set_sta
 from dct_sim.ros_params import NODE_SECTIONS, declare_config, node_parameter
 
 DEFAULT_PARTICIPANTS = list(ROLES)
+FIRST_STEP_TIMEOUT_S = 6.0    # step 0 may wait for discovery among fresh participants
 OWN_PARAMS = ("participants", "participant_timeout_s", "ack_timeout_s", "realtime", "run_id",
               "settle_s", "status_period_s")
 
@@ -105,6 +106,9 @@ class SimClock(_node_base()):  # type: ignore[misc]
         self.reason = ""
         self.interrupted_code = 130
         self.t_run_start: float | None = None
+        self.rejected_here = 0                      # acks of other runs / future steps
+        self.rejected_by: dict[str, int] = {}       # participants' own counts (if reported)
+        self._ack_counts = hasattr(LockstepAck(), "rejected_messages")
 
     # -- callbacks -------------------------------------------------------------------------
     def _on_ack(self, msg) -> None:
@@ -112,8 +116,12 @@ class SimClock(_node_base()):  # type: ignore[misc]
         if msg.kind == 1:
             if msg.run_id == self.run_id and msg.step == self.k and name in self.waiting:
                 self.waiting.discard(name)
+                if self._ack_counts:
+                    self.rejected_by[name] = msg.rejected_messages
                 if not self.waiting and not self.plant_wanted:
                     self.step_done = True
+            elif msg.run_id != self.run_id or msg.step > self.k:
+                self.rejected_here += 1             # another run's, or a step not ticked yet
             return
         now = time.monotonic()
         self.last_heard[name] = now
@@ -144,7 +152,7 @@ class SimClock(_node_base()):  # type: ignore[misc]
         m.participants = sorted(self.seen) if self.state == RS.STATE_WAITING else list(self.lockstep)
         m.phase = self.phase
         m.overruns = self.overruns
-        m.rejected_messages = 0
+        m.rejected_messages = self.rejected_here + sum(self.rejected_by.values())
         self._status_pub.publish(m)
 
     def _finish(self, state: int, reason: str) -> int:
@@ -211,7 +219,7 @@ class SimClock(_node_base()):  # type: ignore[misc]
         m.step, m.final = k, final
         m.header.stamp.sec, m.header.stamp.nanosec = c.sec, c.nanosec
         self.k, self.final_sent, self.step_done = k, final, False
-        self._resent = False
+        self._resent = time.monotonic()
         self.waiting = set(self.lockstep)
         self.plant_wanted = self._plant_in and want_plant
         self._tick_publish(m)
@@ -234,13 +242,15 @@ class SimClock(_node_base()):  # type: ignore[misc]
         while True:
             if not self.step_done:
                 now = monotonic()
-                if now - t_tick > ack_timeout:
+                if now - t_tick > (ack_timeout if self.k else max(ack_timeout, FIRST_STEP_TIMEOUT_S)):
                     return self._dead(now)
-                if now - t_tick > retick_s and not self._resent:
+                if now - self._resent > retick_s:
                     # stalled: a participant's reader may have matched a writer only after
-                    # the step's first messages went out (DDS discovery at start-up); the tick
-                    # again makes every participant re-send its outputs of this step
-                    self._resent = True
+                    # the step's first messages went out (DDS discovery between participants
+                    # that started just now can take a few seconds); the tick again makes
+                    # every participant re-send its outputs of this step (duplicates are
+                    # ignored by step number)
+                    self._resent = now
                     self._tick_publish(self._tick_msg)
                 if now - last_status >= self.status_period_s:
                     last_status = now
