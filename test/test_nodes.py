@@ -118,3 +118,19 @@ def test_sim_clock_interrupted_exit_code(procs):
     assert child.wait(3.0) == 143, child.describe()
     assert time.monotonic() - t0 < 1.0
     assert no_traceback([child.stderr()])
+
+
+def test_parameters_answer_ros2_param_get_while_idle(procs, ros_observer):
+    """`ros2 param get /plant scenario.macro_step_s` (the parameter services work)."""
+    from rclpy.parameter_client import AsyncParameterClient
+    child = procs.start(node_argv("plant", "scenario.macro_step_s:=0.0002",
+                                  "scenario.plant_max_sub_step_s:=1e-05"), name="plant")
+    assert "plant" in wait_joined(ros_observer, ["plant"], 60), child.describe()
+    client = AsyncParameterClient(ros_observer.node, "plant")
+    assert client.wait_for_services(timeout_sec=10.0)
+    future = client.get_parameters(["scenario.macro_step_s", "use_sim_time", "config_file"])
+    assert ros_observer.spin_until(future.done, 10.0)
+    values = future.result().values
+    assert values[0].double_value == 0.0002
+    assert values[1].bool_value is True
+    assert values[2].string_value.endswith("scenario_paper.yaml")
