@@ -126,6 +126,7 @@ def test_parameters_answer_ros2_param_get_while_idle(procs, ros_observer):
     child = procs.start(node_argv("plant", "scenario.macro_step_s:=0.0002",
                                   "scenario.plant_max_sub_step_s:=1e-05"), name="plant")
     assert "plant" in wait_joined(ros_observer, ["plant"], 60), child.describe()
+    assert ros_observer.spin_until(lambda: "/plant" in ros_observer.node_names(), 10)  # node list
     client = AsyncParameterClient(ros_observer.node, "plant")
     assert client.wait_for_services(timeout_sec=10.0)
     future = client.get_parameters(["scenario.macro_step_s", "use_sim_time", "config_file"])
