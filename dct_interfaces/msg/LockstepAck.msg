@@ -11,3 +11,4 @@ uint8 KIND_ACK = 1
 uint8 KIND_LEAVE = 2
 uint8 kind
 bool lockstep                 # false: a real-time participant the master must not wait for
+uint64 rejected_messages      # input messages this participant has rejected in this run so far
