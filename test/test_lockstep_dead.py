@@ -38,7 +38,10 @@ def test_dead_participant_is_named(procs, ros_observer):
     assert detected < 2.0, f"failure noticed after {detected:.2f} s"
     assert "actuator (no acknowledgement or heartbeat" in failed.reason, failed.reason
     assert f"step {failed.step}" in failed.reason
-    assert "plant (alive, waiting for its inputs)" in failed.reason, failed.reason
+    # the plant waits for the dead actuator's output (unless the actuator died between its
+    # output and its ack): if named, then as alive
+    assert "plant" not in failed.reason or "plant (alive, waiting for its inputs)" in \
+        failed.reason, failed.reason
     assert failed.reason in clock.stderr()
     for name in ("engine", "plant", "tcu"):
         assert nodes[name].running(), nodes[name].describe()    # they wait for the next run
