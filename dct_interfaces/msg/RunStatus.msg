@@ -10,7 +10,7 @@ uint8 STATE_DONE = 2
 uint8 STATE_FAILED = 3
 uint8 state
 string reason                 # why the run ended or failed; empty while running
-string[] participants         # participants seen
+string[] participants         # lockstep participants sim_clock waits for in this run (while waiting: those seen so far)
 uint8 phase                   # synchroniser phase (PlantState.PHASE_*) at the last step
 uint64 overruns               # real-time mode: steps that finished after their wall deadline
 uint64 rejected_messages      # input messages rejected by participants (bad values, stale steps)
