@@ -107,16 +107,18 @@ def simulate(config: SimConfig, engine_model: str | None = None, macro_step_s: f
     p_state, p_out = plant.initial()
     a_state, e_state, t_state = actuator.initial(p_out.sleeve_position_m), engine.initial(), tcu.initial()
     wall0 = last_report = time.perf_counter()
+    _check_finite("plant state", p_out, 0.0, p_out.phase, ())
     k = 0
     while True:
         t_k = k * h
         t_state, cmd = tcu.step(t_state, TcuInputs(t_k, p_out.locked), h)
-        e_state, e_out = engine.step(e_state, EngineInputs(p_out.engine_speed_rad_s,
-                                                           p_out.engine_crank_angle_rad,
-                                                           sc.throttle), h)
-        a_state, a_out = actuator.step(a_state, ActuatorInputs(
-            t_k, p_out.sleeve_position_m, cmd.engage_solenoid_on, cmd.release_solenoid_on,
-            cmd.supply_pressure_pa), h)
+        e_in = EngineInputs(p_out.engine_speed_rad_s, p_out.engine_crank_angle_rad, sc.throttle)
+        e_state, e_out = engine.step(e_state, e_in, h)
+        _check_finite("engine output", e_out, t_k, p_out.phase, e_in)
+        a_in = ActuatorInputs(t_k, p_out.sleeve_position_m, cmd.engage_solenoid_on,
+                              cmd.release_solenoid_on, cmd.supply_pressure_pa)
+        a_state, a_out = actuator.step(a_state, a_in, h)
+        _check_finite("actuator output", a_out, t_k, p_out.phase, a_in)
         q = open_vector(p_out.angle_rad, p_out.locked)
         w = open_vector(p_out.speed_rad_s, p_out.locked)
         rows.append((k, t_k, p_out.phase, p_out.sleeve_position_m, p_out.sleeve_velocity_m_s,
@@ -128,15 +130,14 @@ def simulate(config: SimConfig, engine_model: str | None = None, macro_step_s: f
                      a_out.supply_pressure_pa, a_out.piston_force_n,
                      a_out.force_velocity_gradient_n_s_m, a_out.engage_solenoid_on,
                      a_out.release_solenoid_on, cmd.engage_solenoid_on, *q.tolist(), *w.tolist()))
-        if not (math.isfinite(p_out.sleeve_position_m) and np.all(np.isfinite(w))):
-            raise FloatingPointError(
-                f"non-finite plant state at t={t_k:.6f} s in phase {PHASE_NAMES[p_out.phase]} "
-                f"(engine torque {e_out.torque_nm:.3g} Nm, piston force {a_out.piston_force_n:.3g} N)")
         if clock.finished(k, p_out.locked):
             break
-        p_state, p_out = plant.step(p_state, PlantInputs(
-            e_out.torque_nm, a_out.piston_force_n,
-            a_out.force_velocity_gradient_n_s_m if use_gradient else 0.0, a_out.sleeve_velocity_m_s), h)
+        p_in = PlantInputs(e_out.torque_nm, a_out.piston_force_n,
+                           a_out.force_velocity_gradient_n_s_m if use_gradient else 0.0,
+                           a_out.sleeve_velocity_m_s)
+        p_state, p_out = plant.step(p_state, p_in, h)
+        # the plant node makes the same check on the state it would publish next
+        _check_finite("plant state", p_out, (k + 1) * h, p_out.phase, p_in)
         k += 1
         if progress is not None and (k & 255) == 0:
             now = time.perf_counter()
@@ -145,6 +146,15 @@ def simulate(config: SimConfig, engine_model: str | None = None, macro_step_s: f
                 progress(t_k, k / clock.n_max, int(k / (now - wall0)), PHASE_NAMES[p_out.phase])
     wall = time.perf_counter() - wall0
     return Result(engine_model, h, wall, np.array(rows, dtype=SERIES_DTYPE))
+
+
+def _check_finite(what: str, outputs, t_s: float, phase: int, inputs) -> None:
+    """FloatingPointError with the diagnostic the nodes give (dct_sim.nodes.validation) if a
+    float of ``outputs`` is not finite."""
+    from dct_sim.nodes.validation import nonfinite_fields, numerical_failure_text
+    bad = nonfinite_fields(outputs)
+    if bad:
+        raise FloatingPointError(numerical_failure_text(what, bad, t_s, phase, inputs))
 
 
 def _first_time(series: np.ndarray, mask: np.ndarray) -> float | None:

@@ -54,8 +54,11 @@ def run(args) -> int:
     if args.macro_step is not None and not (0 < args.macro_step <= 1e-2):
         raise UserError(f"--macro-step {args.macro_step}: expected a step in (0, 0.01] s")
     try:
-        result = simulate(config, args.engine, args.macro_step,
-                          progress=None if args.quiet else print_progress)
+        # non-finite values are detected and reported (FloatingPointError below): numpy's
+        # overflow warnings on the way there would only add lines
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            result = simulate(config, args.engine, args.macro_step,
+                              progress=None if args.quiet else print_progress)
     except FloatingPointError as err:
         raise UserError(f"numerical failure: {err}", code=3) from None
     summary = write_result(result, out)

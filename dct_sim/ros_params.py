@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import array
 import copy
+import math
 import dataclasses
 from pathlib import Path
 from typing import Any, Iterable, Iterator
@@ -175,6 +176,7 @@ def node_parameter(node, name: str, default: Any, expected: str, check=None, des
         ok = isinstance(value, (int, float)) and not isinstance(value, bool)
         if ok:
             value = float(value)
+            ok = math.isfinite(value)          # NaN and infinity are never a valid setting
     elif isinstance(default, int):
         ok = isinstance(value, int) and not isinstance(value, bool)
     elif isinstance(default, str):

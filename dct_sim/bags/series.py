@@ -40,24 +40,62 @@ def _stamp_ns(msg) -> int:
     return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
 
 
-def read_run(path: str | os.PathLike, run_id: int | None = None) -> dict:
-    """``{"run_id", "steps": {topic: {step: msg}}, "runs": [run ids in order]}``."""
+def read_run(path: str | os.PathLike, run_id: int | None = None,
+             macro_step_s: float | None = None) -> dict:
+    """``{"run_id", "steps": {topic: {step: msg}}, "runs": [run ids in order]}``.
+
+    A message is taken as the nodes take it (``dct_sim.nodes.validation``): the first one of
+    each (run, topic, step) whose values are valid and, when ``macro_step_s`` is given, whose
+    stamp is that step's time and which was recorded while its step or the one before was
+    the current one (the last /clock recorded before it, when /clock is in the bag: a node
+    takes only inputs of its current step or the next one; if no message of that step was,
+    the first valid one). Anything else on the topics (a foreign node's bad messages, which
+    the recorder records as well) is skipped. The default run is the last one that has a
+    complete step 0."""
     from dct_sim.bags.reader import BagReader
+    from dct_sim.nodes.validation import stamp_problem, value_problem
     reader = BagReader(path)
     by_run: dict[int, dict[str, dict[int, object]]] = {}
-    for bag_msg, msg in reader.decoded(_TOPICS):
+    skipped = 0
+    early: dict[tuple, bool] = {}        # (run, topic, step) held by a message recorded early
+    clock_step = None                    # step of the last /clock recorded (macro step known)
+    want = _TOPICS + ((T.CLOCK,) if macro_step_s is not None else ())
+    for bag_msg, msg in reader.decoded(want):
+        topic = bag_msg.topic
+        if topic == T.CLOCK:
+            c = msg.clock
+            clock_step = round((int(c.sec) * 1_000_000_000 + int(c.nanosec)) * 1e-9
+                               / macro_step_s)
+            continue
+        step = int(msg.step)
+        if value_problem(topic, msg) is not None or (
+                macro_step_s is not None and stamp_problem(msg, step, macro_step_s) is not None):
+            skipped += 1
+            continue
+        in_step = clock_step is None or step - clock_step <= 1   # not recorded too early
         per_topic = by_run.setdefault(int(msg.run_id), {t: {} for t in _TOPICS})
-        per_topic[bag_msg.topic].setdefault(int(msg.step), msg)   # first one wins
+        held = per_topic[topic].get(step)
+        if held is None:
+            per_topic[topic][step] = msg          # the first one wins...
+            if not in_step:
+                early[(int(msg.run_id), topic, step)] = True
+        elif early.get((int(msg.run_id), topic, step)) and in_step:
+            per_topic[topic][step] = msg          # ...unless it came steps ahead of its time
+            del early[(int(msg.run_id), topic, step)]
+            skipped += 1
+        else:
+            skipped += 1
     if not by_run:
         raise SeriesError(f"{path}: no PlantState/EngineOutput/ActuatorOutput/ActuatorCommand "
                           "messages in the bag")
     runs = list(by_run)
     if run_id is None:
-        run_id = runs[-1]
+        complete = [r for r in runs if all(0 in by_run[r][t] for t in _TOPICS)]
+        run_id = (complete or runs)[-1]
     if run_id not in by_run:
         raise SeriesError(f"{path}: no run {run_id} in the bag (runs: {runs})")
     return {"run_id": run_id, "steps": by_run[run_id], "runs": runs,
-            "truncated": reader.truncated}
+            "truncated": reader.truncated, "skipped": skipped}
 
 
 def macro_step_from_stamps(plant_steps: dict) -> float:
@@ -73,7 +111,7 @@ def series_from_bag(path: str | os.PathLike, macro_step_s: float | None = None,
                     run_id: int | None = None, with_info: bool = False):
     """The run's series (see module doc); with ``with_info`` also
     ``{"run_id", "engine", "macro_step_s", "steps", "truncated"}``."""
-    run = read_run(path, run_id)
+    run = read_run(path, run_id, macro_step_s)
     steps = run["steps"]
     plant, engine, actuator, command = (steps[t] for t in _TOPICS)
     n = 0

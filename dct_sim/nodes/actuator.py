@@ -18,14 +18,15 @@ from __future__ import annotations
 import math
 
 from dct_sim.nodes.common import LockstepNode, run_main, set_stamp
+from dct_sim.nodes.validation import stamp_ns
 from dct_sim.ros_params import NODE_SECTIONS
 
 
 def command_is_valid(msg) -> bool:
     """Values a command may have (the contract): booleans, a supply pressure that is NaN, 0 or
-    a positive finite number, a direction in {-1, 0, 1}."""
-    p = msg.supply_pressure_pa
-    return msg.shift_direction in (-1, 0, 1) and (math.isnan(p) or (math.isfinite(p) and p >= 0.0))
+    a positive finite number, a direction in {-1, 0, 1} (``validation.value_problem``)."""
+    from dct_sim.nodes.validation import TCU_COMMAND, value_problem
+    return value_problem(TCU_COMMAND, msg) is None
 
 
 class ActuatorNode(LockstepNode):
@@ -48,6 +49,7 @@ class ActuatorNode(LockstepNode):
         self._msg = ActuatorOutput()
         self.add_output(self._publish, self._msg)
         self.latest_command = None
+        self._free_stamp: int | None = None    # stamp of the latest run_id-0 command
         self.reset()
 
     def reset(self) -> None:
@@ -56,8 +58,19 @@ class ActuatorNode(LockstepNode):
         self.tcu_lockstep: bool | None = None
 
     def _on_command(self, msg) -> None:
-        if not command_is_valid(msg):
-            self.rejected += 1
+        why = self._value_problem(self._cmd_topic, msg)
+        if why is not None:
+            self.reject(self._cmd_topic, why)
+            return
+        if msg.run_id == 0:
+            # outside the lockstep: the latest command counts; its stamps must not go back
+            stamp = stamp_ns(msg)
+            if self._free_stamp is not None and stamp < self._free_stamp:
+                self.reject(self._cmd_topic, f"stamp {stamp * 1e-9:.9g} s goes backwards "
+                            f"(latest command {self._free_stamp * 1e-9:.9g} s)")
+                return
+            self._free_stamp = stamp
+            self.latest_command = msg
             return
         self.latest_command = msg
         self._on_input(self._cmd_topic, msg)
@@ -93,8 +106,9 @@ class ActuatorNode(LockstepNode):
         if self.state is None:
             self.state = self.model.initial(x)
         if self.physics or self._out is None:
-            self.state, self._out = self.model.step(
-                self.state, self._inputs(self.t_k, x, engage, release, supply), self.h)
+            u = self._inputs(self.t_k, x, engage, release, supply)
+            self.state, self._out = self.model.step(self.state, u, self.h)
+            self.check_outputs("actuator output", self._out, self.t_k, ps.phase, u)
         out, m = self._out, self._msg
         m.run_id, m.step = self.run_id, k
         set_stamp(m.header, self.t_k)

@@ -11,7 +11,12 @@ Lockstep, from a participant's side (``LockstepNode``):
   publishes its state at t_k here), then wait until every input of step k (messages stamped
   run r, step k) is there, ``compute`` (publish the outputs of step k) and acknowledge with
   kind ACK. Inputs that arrive before their tick are kept (at most ``PENDING_LIMIT`` per topic);
-  inputs of another run or step are ignored and counted (``rejected``).
+  inputs with bad values or a stamp that is not t_k (``dct_sim.nodes.validation``), of another
+  run or step, or a second, different one for a step are rejected: counted (``rejected``,
+  sent in every ACK) and warned about (throttled); a re-sent copy is ignored silently.
+* numerical failure: ``compute`` raising :class:`NumericalFailure` (non-finite outputs, via
+  ``check_outputs``) or an ArithmeticError/ValueError from the physics: nothing of the step
+  is published, no ACK; a FAILED RunStatus with the diagnostic goes out and the run ends.
 * a tick with ``final`` set: compute and acknowledge it as usual, then reset and go back to
   idle. A final tick that repeats the step just acknowledged (the master learnt only after
   step k that it was the last one) is acknowledged again without recomputing.
@@ -40,6 +45,11 @@ ROLES = ("engine", "actuator", "plant", "tcu", "recorder")
 
 class Terminated(Exception):
     """SIGTERM arrived (raised from the Python-level handler)."""
+
+
+class NumericalFailure(Exception):
+    """A participant's physics produced non-finite values (or its solver failed) in a step;
+    ``str()`` is the diagnostic: what, simulated time, phase, the step's inputs."""
 
 
 def _on_sigterm(signum, frame):
@@ -274,6 +284,16 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
                                                   topics.qos_for(topics.LOCKSTEP_TICK))
         self._hot = [self.create_subscription(RunStatus, topics.RUN_STATUS, self._on_status,
                                               topics.qos_for(topics.RUN_STATUS))]
+        # a participant whose physics fails publishes a FAILED RunStatus of its own (the
+        # diagnostic) instead of its outputs; sim_clock takes it over (docs/RELIABILITY.md)
+        self._status_pub = self.create_publisher(RunStatus, topics.RUN_STATUS,
+                                                 topics.qos_for(topics.RUN_STATUS))
+        from dct_sim.nodes import validation
+        self._value_problem = validation.value_problem
+        self._stamp_problem = validation.stamp_problem
+        self._reject_log = validation.RejectLog(self.get_logger().warning)
+        self._prev_have: dict[str, object] = {}
+        self.failure: str | None = None       # the last numerical failure (diagnostic)
         #: True: a tick starts this participant's step (the plant), so the tick is always
         #: waited on; False: a data input does, and ticks are taken when that input wakes us
         self.tick_starts_step = False
@@ -318,27 +338,76 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
     def set_required(self, topics_: list[str]) -> None:
         self._required = list(topics_)
 
-    def _on_input(self, topic: str, msg) -> None:
-        if msg.run_id == self.run_id and msg.step == self.k and self.running:
-            if self.done or topic in self.have:
-                self.rejected += 1
-                return
-            if not self.accept(topic, msg):
-                self.rejected += 1
-                return
-            self.have[topic] = msg
-            self._maybe_compute()
-            return
-        future = (msg.run_id == self.run_id and self.running and msg.step == self.k + 1) or \
-            (msg.run_id != self.run_id and msg.run_id not in self._ended_runs and msg.step == 0)
-        if future and self.accept(topic, msg):
-            pend = self._pending[topic]
-            pend[(msg.run_id, msg.step)] = msg
-            if len(pend) > PENDING_LIMIT:
-                del pend[next(iter(pend))]
-                self.rejected += 1
-            return
+    def reject(self, topic: str, why: str) -> None:
+        """Count a rejected input message and warn (throttled, ``validation.RejectLog``)."""
         self.rejected += 1
+        self._reject_log.note(topic, why)
+
+    def _on_input(self, topic: str, msg) -> None:
+        # values first (NaN/inf, array lengths: dct_sim/nodes/validation.py), then run, step
+        # and stamp; a re-sent copy of a message already held is ignored, not counted
+        why = self._value_problem(topic, msg)
+        if why is not None:
+            self.reject(topic, why)
+            return
+        run_id, step = msg.run_id, msg.step
+        if run_id == self.run_id and self.running:
+            if step == self.k:
+                why = self._stamp_problem(msg, step, self.h)
+                if why is not None:
+                    self.reject(topic, why)
+                    return
+                held = self.have.get(topic)
+                if held is not None:
+                    if held != msg:
+                        self.reject(topic, f"a second, different message for step {step}")
+                    return
+                if self.done:
+                    self.reject(topic, f"step {step} arrived after the step was computed")
+                    return
+                if not self.accept(topic, msg):
+                    self.reject(topic, "refused by the node")
+                    return
+                self.have[topic] = msg
+                self._maybe_compute()
+                return
+            if step == self.k + 1:
+                self._keep_early(topic, msg, self.h)
+                return
+            if step + 1 == self.k and self._prev_have.get(topic) == msg:
+                return                         # a re-send of the previous step (re-tick)
+            self.reject(topic, f"step {step} {'in the past' if step < self.k else 'in the future'}"
+                        f" (current step {self.k} of run {self.run_id})")
+            return
+        if run_id != self.run_id and run_id not in self._ended_runs and step == 0:
+            self._keep_early(topic, msg, self.h)   # a new run's first step, before its tick
+            return
+        if run_id == self.run_id:
+            self.reject(topic, f"run_id {run_id}: that run has ended")
+        else:
+            self.reject(topic, f"run_id {run_id} step {step} is not the current run "
+                        f"({self.run_id if self.running else 'none'})")
+
+    def _keep_early(self, topic: str, msg, h: float) -> None:
+        """Keep an input of the next step (or of a new run's step 0) until its tick."""
+        why = self._stamp_problem(msg, msg.step, h)
+        if why is not None:
+            self.reject(topic, why)
+            return
+        if not self.accept(topic, msg):
+            self.reject(topic, "refused by the node")
+            return
+        pend = self._pending[topic]
+        key = (msg.run_id, msg.step)
+        held = pend.get(key)
+        if held is not None:
+            if held != msg:
+                self.reject(topic, f"a second, different message for step {msg.step}")
+            return
+        pend[key] = msg
+        if len(pend) > PENDING_LIMIT:
+            del pend[next(iter(pend))]
+            self.reject(topic, f"more than {PENDING_LIMIT} early messages waiting")
 
     def accept(self, topic: str, msg) -> bool:
         """Input validation hook (values): False rejects the message. Default: accept."""
@@ -375,7 +444,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
             return
         self.k, self.final, self.done = k, msg.final, False
         self.t_k = k * self.h
-        self.have = {}
+        self._prev_have, self.have = self.have, {}
         self.begin_step(k)
         key = (r, k)
         for topic, pend in self._pending.items():
@@ -383,7 +452,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
                 m = pend.pop(key, None)
                 for stale in [x for x in pend if x[0] != r or x[1] <= k]:
                     del pend[stale]
-                    self.rejected += 1
+                    self.reject(topic, f"run_id {stale[0]} step {stale[1]} was never ticked")
                 if m is not None:
                     self.have[topic] = m
         self._maybe_compute()
@@ -397,7 +466,16 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
                 return
         if not self.ready():
             return
-        self.compute(self.k, have)
+        try:
+            self.compute(self.k, have)
+        except NumericalFailure as err:
+            self._numerical_failure(str(err))
+            return
+        except (ArithmeticError, ValueError) as err:    # numpy's LinAlgError is a ValueError
+            self._numerical_failure(
+                f"{type(err).__name__} in the {self.role} physics ({err}) at t = {self.t_k:.6g} s"
+                f" in phase {self._phase_name(have)}; inputs: {self.describe_inputs(have)}")
+            return
         self.done = True
         self._ack(self.k)
         if self.final:
@@ -406,6 +484,46 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
     def ready(self) -> bool:
         """Extra condition before ``compute`` (default: none)."""
         return True
+
+    # -- numerical failure -------------------------------------------------------------------
+    def check_outputs(self, what: str, outputs, t_s: float, phase: int, inputs) -> None:
+        """Raise :class:`NumericalFailure` if a float of the physics ``outputs`` is not
+        finite: nothing of this step is published then."""
+        from dct_sim.nodes.validation import nonfinite_fields, numerical_failure_text
+        bad = nonfinite_fields(outputs)
+        if bad:
+            raise NumericalFailure(numerical_failure_text(what, bad, t_s, phase, inputs))
+
+    def describe_inputs(self, inputs: dict) -> str:
+        from dct_sim.nodes.validation import FINITE_FIELDS, describe_record
+        return "; ".join(
+            f"{topic}: " + describe_record((n, getattr(m, n)) for n in FINITE_FIELDS.get(topic, ()))
+            for topic, m in inputs.items())
+
+    def _phase_name(self, inputs: dict) -> str:
+        from dct_sim.nodes.validation import PHASES
+        ps = inputs.get(self._topics.PLANT_STATE)
+        phase = ps.phase if ps is not None else getattr(getattr(self, "out", None), "phase", 0)
+        return PHASES[phase] if 0 <= phase < len(PHASES) else str(phase)
+
+    def _numerical_failure(self, diagnostic: str) -> None:
+        """Stop this run here: no output, no ACK; a FAILED RunStatus with the diagnostic, which
+        sim_clock takes over (and every participant ends the run on)."""
+        from dct_interfaces.msg import RunStatus
+        from dct_sim.nodes.validation import PHASES
+        reason = f"numerical failure in {self.role} at step {self.k}: {diagnostic}"
+        self.failure = reason
+        self.get_logger().error(reason)
+        m = RunStatus()
+        m.run_id, m.step, m.sim_time_s = self.run_id, max(self.k, 0), self.t_k
+        set_stamp(m.header, self.t_k)
+        m.state, m.reason = RunStatus.STATE_FAILED, reason
+        m.participants = list(self.run_participants.get(self.run_id, ()))
+        name = self._phase_name(self.have)
+        m.phase = PHASES.index(name) if name in PHASES else 0
+        m.rejected_messages = self.rejected
+        self._status_pub.publish(m)
+        self._end_run()
 
     def add_output(self, publish, msg) -> None:
         """Register an output (publish function, its preallocated message) for re-sending."""
@@ -429,7 +547,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
             self._ended_runs.append(self.run_id)
             del self._ended_runs[:-16]
         self.running, self.done = False, True
-        self.have = {}
+        self.have, self._prev_have = {}, {}
         for pend in self._pending.values():
             for stale in [x for x in pend if x[0] == self.run_id]:
                 del pend[stale]

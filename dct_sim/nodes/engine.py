@@ -41,9 +41,9 @@ class EngineNode(LockstepNode):
     def compute(self, k: int, inputs: dict) -> None:
         ps = inputs[self._plant_topic]
         if self.physics or self._out is None:
-            self.state, self._out = self.model.step(
-                self.state, self._inputs(ps.engine_speed_rad_s, ps.engine_crank_angle_rad,
-                                         self.throttle), self.h)
+            u = self._inputs(ps.engine_speed_rad_s, ps.engine_crank_angle_rad, self.throttle)
+            self.state, self._out = self.model.step(self.state, u, self.h)
+            self.check_outputs("engine output", self._out, self.t_k, ps.phase, u)
         out, m = self._out, self._msg
         m.run_id, m.step = self.run_id, k
         set_stamp(m.header, self.t_k)

@@ -85,9 +85,12 @@ class PlantNode(LockstepNode):
         if self.final or not self.physics:
             return                      # the run ends after this step: nothing to integrate
         e, a = inputs[self._e_topic], inputs[self._a_topic]
-        self.state, self.out = self.model.step(self.state, self._inputs(
-            e.torque_nm, a.piston_force_n, a.force_velocity_gradient_n_s_m,
-            a.sleeve_velocity_m_s), self.h)
+        u = self._inputs(e.torque_nm, a.piston_force_n, a.force_velocity_gradient_n_s_m,
+                         a.sleeve_velocity_m_s)
+        state, out = self.model.step(self.state, u, self.h)
+        # the state at t_k+1 is published on the next tick: never a non-finite one
+        self.check_outputs("plant state", out, (k + 1) * self.h, out.phase, u)
+        self.state, self.out = state, out
 
 
 def main(argv=None) -> None:

@@ -119,6 +119,7 @@ class Recorder:
         self.pending: dict[tuple[int, int], tuple[bool, int]] = {}  # unacked tick -> (final, stamp)
         self.acked = 0
         self.last_acked_step = -1         # in self.run_id; steps are acknowledged in order
+        self.tick_step, self.tick_h = -1, 0.0    # the last tick of self.run_id
         self.finished_runs: set[int] = set()   # their late ticks are ignored
         self._last_tick = 0.0
         self.final_acked_at: float | None = None
@@ -206,7 +207,7 @@ class Recorder:
             self._on_status(data)
         if cid is not None:
             self._write(cid, stamp, data, info)
-        if prefix is not None and topic in self.expected:
+        if prefix is not None and topic in self.expected and self._admissible(topic, data, prefix):
             key = (prefix.run_id, prefix.step)
             got = self.have.get(key)
             if got is None:
@@ -214,6 +215,35 @@ class Recorder:
             got.add(topic)
             if key in self.pending and got >= self.expected:
                 self._ack(key)
+
+    def _admissible(self, topic: str, data: bytes, prefix) -> bool:
+        """Would the nodes take this message as an input of its step? Only then does it count
+        towards the recorder's ACK, so that a foreign node's bad or out-of-step message (which
+        is recorded all the same) never stands in for the real one: the current or next step
+        of the current run (or step 0 of a new run), stamp t_k, valid values
+        (dct_sim.nodes.validation; decoded only here, in lockstep, a few messages a step)."""
+        if not self.lockstep:
+            return True
+        run, step = prefix.run_id, prefix.step
+        if run in self.finished_runs:
+            return False
+        if run == self.run_id:
+            if not 0 <= step - self.tick_step <= 1:
+                return False
+            h = self.tick_h
+        elif step == 0:
+            h = 0.0                       # a new run's first step: stamp 0 exactly
+        else:
+            return False
+        from dct_sim.nodes.validation import stamp_ns_problem, value_problem
+        if stamp_ns_problem(prefix.stamp_ns, step, h) is not None:
+            return False
+        from rclpy.serialization import deserialize_message
+        try:
+            msg = deserialize_message(data, T.message_class(topic))
+        except Exception:   # noqa: BLE001 - undecodable: not an input anyone would take
+            return False
+        return value_problem(topic, msg) is None
 
     def _write(self, cid: int, stamp: int, data: bytes, info) -> None:
         if self.writer is None or self.writer.closed:
@@ -238,6 +268,7 @@ class Recorder:
             self.pending.clear()
             self.last_acked_step = -1
         self.run_id = tick.run_id
+        self.tick_step, self.tick_h = tick.step, tick.macro_step_s
         self.waiting = False
         self._last_tick = time.monotonic()
         key = (tick.run_id, tick.step)
@@ -275,6 +306,14 @@ class Recorder:
                 and self.final_acked_at is not None:
             # record this status message first (the caller writes it), then finish
             self._finish_requested = True
+        elif st.state == STATE_FAILED and self.lockstep and st.run_id == self.run_id \
+                and self.final_run != st.run_id and st.run_id not in self.finished_runs:
+            # the run failed mid-way (a dead or failing participant): every completed step is
+            # on file; keep recording for final_linger_s (sim_clock's own FAILED status comes
+            # after a participant's), then close the bag as after a final tick
+            self.final_run = st.run_id
+            self.final_acked_at = time.monotonic()
+            self.writer.flush()
 
     def _finish_run(self) -> None:
         if self.run_id is not None:
@@ -347,23 +386,44 @@ def main(argv: list[str] | None = None) -> int:
     rc = 0
     try:
         node = rclpy.create_node("recorder")
-        p = node.declare_parameter
-        bag_path = p("bag_path", "").value or default_bag_path()
-        topics = _string_list(p("topics", list(T.DEFAULT_RECORDED_TOPICS)).value)
-        lockstep = bool(p("lockstep", True).value)
-        exp_param = p("expected_topics", ["auto"]).value
-        expected = ([t for t in T.LOCKSTEP_DATA_TOPICS if t in topics]
-                    if list(exp_param) == ["auto"] else _string_list(exp_param))
         try:
-            rec = Recorder(
-                node, bag_path, topics, lockstep, expected,
-                compression=str(p("compression", "zstd").value),
-                chunk_size=int(p("chunk_size", 1 << 20).value),
-                max_chunk_age_s=float(p("max_chunk_age_s", 1.0).value),
-                after_final=str(p("after_final", "exit").value),
-                final_linger_s=float(p("final_linger_s", 1.0).value),
-                join_period_s=float(p("join_period_s", 0.2).value),
-                queue_depth=int(p("queue_depth", 2000).value))
+            # every parameter checked (type, range, finite) and no unknown override: a bad one
+            # is one line and exit 2, like the other nodes (dct_sim.ros_params.node_parameter)
+            from dct_sim.ros_params import node_parameter, unknown_overrides
+            from dct_sim.schema import ConfigError
+
+            def p(name, default, expected, check=None):
+                return node_parameter(node, name, default, expected, check)
+            strings = "a list of topic names"
+            bag_path = p("bag_path", "", "a bag directory path (or empty: the default)") \
+                or default_bag_path()
+            topics = _string_list(p("topics", list(T.DEFAULT_RECORDED_TOPICS), strings,
+                                    lambda v: all(isinstance(x, str) for x in v)))
+            lockstep = p("lockstep", True, "true or false")
+            exp_param = p("expected_topics", ["auto"], strings + " (or ['auto'])",
+                          lambda v: all(isinstance(x, str) for x in v))
+            expected = ([t for t in T.LOCKSTEP_DATA_TOPICS if t in topics]
+                        if list(exp_param) == ["auto"] else _string_list(exp_param))
+            positive = "a positive number"
+            options = dict(
+                compression=p("compression", "zstd", "zstd, lz4 or none",
+                              lambda v: v in ("zstd", "lz4", "none")),
+                chunk_size=p("chunk_size", 1 << 20, "a positive integer (bytes)", lambda v: v > 0),
+                max_chunk_age_s=p("max_chunk_age_s", 1.0, positive + " of seconds",
+                                  lambda v: v > 0),
+                after_final=p("after_final", "exit", "exit or continue",
+                              lambda v: v in ("exit", "continue")),
+                final_linger_s=p("final_linger_s", 1.0, "a number of seconds >= 0",
+                                 lambda v: v >= 0),
+                join_period_s=p("join_period_s", 0.2, positive + " of seconds", lambda v: v > 0),
+                queue_depth=p("queue_depth", 2000, "a positive integer", lambda v: v > 0))
+            declared = ["bag_path", "topics", "lockstep", "expected_topics", *options]
+            unknown = unknown_overrides(getattr(node, "_parameter_overrides", {}), declared)
+            if unknown:
+                raise ConfigError("node recorder: ROS parameter", unknown[0],
+                                  node._parameter_overrides[unknown[0]].value,
+                                  "a declared parameter (see docs/RECORDING.md)")
+            rec = Recorder(node, bag_path, topics, lockstep, expected, **options)
         except Exception as err:  # bad parameters, bag exists, unknown topic: one line
             from dct_sim.bags.writer import BagError
             if isinstance(err, (ValueError, BagError)):

@@ -1,6 +1,6 @@
 """`sim_clock` node: the co-simulation master. One run per process; exits 0 when the run is
-done, 1 when it failed (missing or dead participant), 2 on a bad parameter, 130/143 when
-interrupted (SIGINT/SIGTERM).
+done, 1 when it failed (missing or dead participant), 2 on a bad parameter, 3 when a
+participant reported a numerical failure, 130/143 when interrupted (SIGINT/SIGTERM).
 
 1. WAITING: collects the participants' JOIN announcements (any start order) until every name
    in ``participants`` has been seen, then waits ``settle_s`` more after the last newcomer
@@ -13,7 +13,11 @@ interrupted (SIGINT/SIGTERM).
    The tick of the last step carries ``final``; if the end is only known after step k (lockup
    at k with ``end_after_lockup_s`` < h), tick k is sent again with ``final``.
    A participant that has not acknowledged within ``ack_timeout_s`` fails the run: RunStatus
-   FAILED names it and the step, and says whether it was still sending heartbeats (JOIN).
+   FAILED names it and the step, and says whether it was still sending heartbeats (JOIN); one
+   that the step waits for and that has sent neither an ACK nor a JOIN for
+   ``heartbeat_timeout_s`` (1 s) has died, and fails the run at once. A participant's own
+   FAILED RunStatus for the run (numerical failure, ``dct_sim.nodes.common``) ends it with
+   that reason. A PlantState that fails ``dct_sim.nodes.validation`` is ignored and counted.
    ``realtime`` true: tick k is published at wall time t_start + k h; a step whose acks arrive
    after the next tick's deadline is an overrun (RunStatus.overruns).
 3. DONE: RunStatus DONE with the reason; exit 0.
@@ -34,8 +38,9 @@ from dct_sim.ros_params import NODE_SECTIONS, declare_config, node_parameter
 
 DEFAULT_PARTICIPANTS = list(ROLES)
 FIRST_STEP_TIMEOUT_S = 6.0    # step 0 may wait for discovery among fresh participants
-OWN_PARAMS = ("participants", "participant_timeout_s", "ack_timeout_s", "realtime", "run_id",
-              "settle_s", "status_period_s")
+OWN_PARAMS = ("participants", "participant_timeout_s", "ack_timeout_s", "heartbeat_timeout_s",
+              "realtime", "run_id", "settle_s", "status_period_s")
+EXIT_NUMERICAL = 3            # a participant reported a numerical failure
 
 
 def _node_base():
@@ -60,6 +65,10 @@ class SimClock(_node_base()):  # type: ignore[misc]
         self.ack_timeout_s = node_parameter(
             p, "ack_timeout_s", 2.0, "a positive number of seconds", lambda v: v > 0,
             "a participant that does not acknowledge a step within this time fails the run")
+        self.heartbeat_timeout_s = node_parameter(
+            p, "heartbeat_timeout_s", 1.0, "a positive number of seconds", lambda v: v > 0,
+            "a participant that a step waits for and that has sent neither an acknowledgement "
+            "nor a heartbeat (JOIN) for this long has died: the run fails at once")
         self.realtime = node_parameter(p, "realtime", False, "true or false",
                                        description="pace the ticks at wall time")
         run_id = node_parameter(p, "run_id", 0, "an integer 0..4294967295 (0: random)",
@@ -83,6 +92,15 @@ class SimClock(_node_base()):  # type: ignore[misc]
                                                  topics.qos_for(topics.LOCKSTEP_ACK))
         self.create_subscription(PlantState, topics.PLANT_STATE, self._on_plant,
                                  topics.qos_for(topics.PLANT_STATE))
+        # a participant's own FAILED status (numerical failure, dct_sim.nodes.common)
+        self.create_subscription(RunStatus, topics.RUN_STATUS, self._on_status,
+                                 topics.qos_for(topics.RUN_STATUS))
+        from dct_sim.nodes import validation
+        self._value_problem, self._stamp_problem = validation.value_problem, \
+            validation.stamp_problem
+        self._reject_log = validation.RejectLog(self.get_logger().warning)
+        self.participant_failure: str | None = None
+        self._plant_topic = topics.PLANT_STATE
         self._clock_msg, self._tick_msg = Clock(), LockstepTick()
         self._tick_msg.run_id, self._tick_msg.macro_step_s = self.run_id, self.h
         self._status = RunStatus()
@@ -114,6 +132,8 @@ class SimClock(_node_base()):  # type: ignore[misc]
     def _on_ack(self, msg) -> None:
         name = msg.participant
         if msg.kind == 1:
+            if msg.run_id == self.run_id:
+                self.last_heard[name] = time.monotonic()
             if msg.run_id == self.run_id and msg.step == self.k and name in self.waiting:
                 self.waiting.discard(name)
                 if self._ack_counts:
@@ -135,10 +155,23 @@ class SimClock(_node_base()):  # type: ignore[misc]
 
     def _on_plant(self, msg) -> None:
         if msg.run_id == self.run_id and msg.step == self.k and self.plant_wanted:
+            why = self._value_problem(self._plant_topic, msg) or \
+                self._stamp_problem(msg, msg.step, self.h)
+            if why is not None:               # a foreign PlantState must not end the run
+                self.rejected_here += 1
+                self._reject_log.note(self._plant_topic, why)
+                return
             self.plant_wanted = False
             self.locked, self.phase = msg.locked, msg.phase
             if not self.waiting:
                 self.step_done = True
+
+    def _on_status(self, msg) -> None:
+        # our own statuses come back too; a FAILED one for this run while it is running is a
+        # participant's (it stopped on a numerical failure and says why)
+        if msg.state == self._RS.STATE_FAILED and msg.run_id == self.run_id and \
+                self.state == self._RS.STATE_RUNNING and self.participant_failure is None:
+            self.participant_failure = msg.reason or "a participant reported a failure"
 
     # -- status ----------------------------------------------------------------------------
     def publish_status(self, reason: str = "") -> None:
@@ -171,7 +204,9 @@ class SimClock(_node_base()):  # type: ignore[misc]
                 + (f", {self.overruns} overruns" if self.realtime else "") + "]"
         print(f"sim_clock: run {self.run_id} {'done' if state == self._RS.STATE_DONE else 'FAILED'}"
               f": {reason}{rate}", file=stream, flush=True)
-        return 0 if state == self._RS.STATE_DONE else 1
+        if state == self._RS.STATE_DONE:
+            return 0
+        return EXIT_NUMERICAL if self.participant_failure is not None else 1
 
     # -- phases ----------------------------------------------------------------------------
     def _wait_for_participants(self, spin_once) -> bool:
@@ -219,7 +254,7 @@ class SimClock(_node_base()):  # type: ignore[misc]
         m.step, m.final = k, final
         m.header.stamp.sec, m.header.stamp.nanosec = c.sec, c.nanosec
         self.k, self.final_sent, self.step_done = k, final, False
-        self._resent = time.monotonic()
+        self._resent = self._resent_first = time.monotonic()
         self.waiting = set(self.lockstep)
         self.plant_wanted = self._plant_in and want_plant
         self._tick_publish(m)
@@ -232,6 +267,7 @@ class SimClock(_node_base()):  # type: ignore[misc]
         self.state = RS.STATE_RUNNING
         self.publish_status()
         realtime, h, ack_timeout = self.realtime, self.h, self.ack_timeout_s
+        heartbeat_timeout = self.heartbeat_timeout_s
         retick_s = min(0.5, ack_timeout / 3)
         monotonic = time.monotonic
         t_start = self.t_run_start = monotonic()
@@ -242,7 +278,11 @@ class SimClock(_node_base()):  # type: ignore[misc]
         while True:
             if not self.step_done:
                 now = monotonic()
+                if self.participant_failure is not None:
+                    return self._finish(RS.STATE_FAILED, self.participant_failure)
                 if now - t_tick > (ack_timeout if self.k else max(ack_timeout, FIRST_STEP_TIMEOUT_S)):
+                    return self._dead(now)
+                if now - t_tick > heartbeat_timeout and self._silent(now):
                     return self._dead(now)
                 if now - self._resent > retick_s:
                     # stalled: a participant's reader may have matched a writer only after
@@ -294,20 +334,28 @@ class SimClock(_node_base()):  # type: ignore[misc]
                     f"(lockup at {clock.lockup_step * self.h:.6g} s), step {k}, t = {t:.6g} s")
         return f"end time reached: step {k}, t = {t:.6g} s"
 
+    def _silent(self, now: float) -> list[str]:
+        """Waited-for participants heard from (ACK or JOIN) longer ago than heartbeat_timeout_s."""
+        return [n for n in self.waiting
+                if now - self.last_heard.get(n, 0.0) > self.heartbeat_timeout_s]
+
     def _dead(self, now: float) -> int:
         missing = sorted(self.waiting)
+        silent = self._silent(now)
         parts = []
         for name in missing:
             quiet = now - self.last_heard.get(name, 0.0)
-            if quiet > self.ack_timeout_s:
+            if name in silent:
                 parts.append(f"{name} (no acknowledgement or heartbeat for {min(quiet, 1e6):.1f} s:"
                              " it died or hangs)")
             else:
                 parts.append(f"{name} (alive, waiting for its inputs)")
         if self.plant_wanted and "plant" not in missing:
             parts.append("PlantState of this step not received")
-        self.reason = (f"step {self.k} (t = {self.k * self.h:.6g} s) not acknowledged within "
-                       f"{self.ack_timeout_s:g} s by " + "; ".join(parts))
+        waited = now - self._resent_first if getattr(self, "_resent_first", None) else 0.0
+        self.reason = (f"step {self.k} (t = {self.k * self.h:.6g} s) not acknowledged "
+                       + (f"within {self.ack_timeout_s:g} s " if not silent else
+                          f"after {waited:.1f} s ") + "by " + "; ".join(parts))
         return self._finish(self._RS.STATE_FAILED, self.reason)
 
     def spin(self) -> int:
