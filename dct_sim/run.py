@@ -8,9 +8,12 @@ nodes, prints the engagement summary (``dct_sim.reference.format_summary``) and 
 ``--summary-json`` in the format of ``dct-sim reference``'s summary.json
 (``dct_sim.cosim.summarise`` of ``dct_sim.bags.series.series_from_bag``).
 
-Exit codes: 0 done (and lockup reached), 1 a node failed or no lockup, 2 bad arguments or
-configuration, 130 / 143 interrupted by SIGINT / SIGTERM (every child is stopped: SIGINT to
-its process group, SIGKILL after a grace period; the recorder finalizes the bag on SIGINT).
+Exit codes: 0 done (and lockup reached), 1 a node failed or no lockup, 2 bad arguments,
+configuration or output path (refused before any node starts), 3 numerical failure (a node's
+physics went non-finite: the run stops with the diagnostic, as ``dct-sim reference``), 130 /
+143 interrupted by SIGINT / SIGTERM (every child is stopped: SIGINT to its process group,
+SIGKILL after a grace period; the recorder finalizes the bag on SIGINT). Faults:
+docs/RELIABILITY.md.
 """
 from __future__ import annotations
 
@@ -39,7 +42,10 @@ def add_arguments(parser) -> None:
                         help="scenario file (default: config/scenario_paper.yaml)")
     parser.add_argument("--out", default=None, metavar="bags/NAME",
                         help="bag directory to create (default: bags/<timestamp>-<engine>); "
-                             "must not exist")
+                             "must not exist (see --force)")
+    parser.add_argument("--force", action="store_true",
+                        help="replace an existing bag at --out (only a bag directory: "
+                             "metadata.yaml and .mcap files)")
     parser.add_argument("--summary-json", default=None, metavar="FILE",
                         help="write the engagement summary here (format of dct-sim reference)")
     parser.add_argument("--realtime", action="store_true",
@@ -130,6 +136,7 @@ class StatusWatcher:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.last = None
+        self.final = None                  # the last DONE/FAILED status (it has the reason)
         self.first_running: tuple[float, int] | None = None
         self.end_wall: float | None = None
         self.RS = RunStatus
@@ -141,8 +148,10 @@ class StatusWatcher:
         now = time.monotonic()
         if msg.state == self.RS.STATE_RUNNING and self.first_running is None:
             self.first_running = (now, msg.step)
-        if msg.state in (self.RS.STATE_DONE, self.RS.STATE_FAILED) and self.end_wall is None:
-            self.end_wall = now
+        if msg.state in (self.RS.STATE_DONE, self.RS.STATE_FAILED):
+            self.final = msg
+            if self.end_wall is None:
+                self.end_wall = now
 
     def spin(self, timeout_s: float) -> None:
         self.executor.spin_once(timeout_sec=timeout_s)
@@ -197,16 +206,7 @@ def run(args) -> int:
         raise UserError(f"--macro-step {h}: expected at most end_time_s ({sc.end_time_s} s)")
     out = Path(args.out) if args.out else \
         Path("bags") / f"{datetime.now().strftime('%Y%m%d-%H%M%S')}-{engine}"
-    if out.exists():
-        raise UserError(f"--out {out}: already exists (choose another name; a bag is never "
-                        "overwritten)")
-    parent = out.resolve().parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise UserError(f"--out {out}: cannot create {parent} ({err.strerror})") from None
-    if not os.access(parent, os.W_OK):
-        raise UserError(f"--out {out}: {parent} is not writable")
+    replace = check_output_path(out, getattr(args, "force", False))   # before any node starts
     summary_path = Path(args.summary_json) if args.summary_json else None
 
     domain_id = None
@@ -235,6 +235,8 @@ def run(args) -> int:
         "sim_clock": cfg + step + ["participants:=[" + ",".join(PARTICIPANTS) + "]",
                                    f"realtime:={'true' if args.realtime else 'false'}"],
     }
+    if replace:
+        _remove_bag(out)                            # --force, and it is a bag
     old_env = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
     os.environ.update({k: env[k] for k in old_env if k in env})
     log_dir = Path(tempfile.mkdtemp(prefix="dct-sim-run-"))
@@ -268,15 +270,23 @@ def run(args) -> int:
                 line = _progress(watcher, n_max, h)
                 if line:
                     print(line, file=sys.stderr, flush=True)
-        # sim_clock is done (or something failed): let the recorder close the bag
-        deadline = time.monotonic() + 10.0
+        # sim_clock is done (or something failed): let the recorder close the bag (after a
+        # failed run it does so final_linger_s after the FAILED status; SIGINT closes it too)
+        clock_code = nodes.poll().get("sim_clock")
+        # (sim_clock killed: no FAILED status will come; SIGINT closes the bag at once)
+        deadline = time.monotonic() + (10.0 if clock_code == 0 else
+                                       0.0 if clock_code is not None and clock_code < 0 else 3.0)
         while "recorder" not in nodes.poll() and time.monotonic() < deadline:
+            watcher.spin(0.05)
+        deadline = time.monotonic() + (0.0 if clock_code is not None and clock_code < 0 else
+                                       1.0)         # sim_clock's last status may be in flight
+        while watcher.final is None and time.monotonic() < deadline:
             watcher.spin(0.05)
         codes = nodes.poll()
         nodes.stop()
         wall = (watcher.end_wall or time.monotonic()) - \
             (watcher.first_running[0] if watcher.first_running else t_start)
-        status = watcher.last
+        status = watcher.final or watcher.last
     except _Interrupted as sig:
         nodes.stop()
         name = "SIGINT" if sig.signum == signal.SIGINT else "SIGTERM"
@@ -301,6 +311,45 @@ def run(args) -> int:
     return _report(args, nodes, codes, status, out, engine, h, wall, summary_path, log_dir)
 
 
+def check_output_path(out: Path, force: bool) -> bool:
+    """Refuse a bag path that cannot be written, before anything starts (UserError, exit 2).
+    True if ``out`` is an existing bag that ``--force`` allows to replace."""
+    replace = False
+    if out.exists() or out.is_symlink():
+        if not force:
+            raise UserError(f"--out {out}: already exists (choose another name, or --force to "
+                            "replace that bag; a bag is never overwritten without it)")
+        if not out.is_dir() or out.is_symlink():
+            raise UserError(f"--out {out}: exists and is not a bag directory (not replaced, "
+                            "even with --force)")
+        others = sorted(p.name for p in out.iterdir()
+                        if not (p.is_file() and (p.name == "metadata.yaml" or
+                                                 p.suffix == ".mcap")))
+        if others:
+            raise UserError(f"--out {out}: exists and is not a bag directory (holds "
+                            f"{', '.join(others[:3])}{', ...' if len(others) > 3 else ''}); "
+                            "not replaced, even with --force")
+        replace = True
+    parent = out.absolute().parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise UserError(f"--out {out}: cannot create the directory {parent} "
+                        f"({err.strerror})") from None
+    try:                                # a real write: os.access says yes to root, and to
+        with tempfile.TemporaryFile(dir=parent):   # read-only mounts
+            pass
+    except OSError as err:
+        raise UserError(f"--out {out}: cannot write in {parent} ({err.strerror})") from None
+    return replace
+
+
+def _remove_bag(out: Path) -> None:
+    for p in out.iterdir():
+        p.unlink()
+    out.rmdir()
+
+
 def _report(args, nodes, codes, status, out, engine, h, wall, summary_path, log_dir) -> int:
     from dct_sim.cosim import summarise
     from dct_sim.reference import format_summary
@@ -308,27 +357,42 @@ def _report(args, nodes, codes, status, out, engine, h, wall, summary_path, log_
     if failed or codes.get("sim_clock") is None:
         reason = status.reason if status is not None and status.reason else ""
         dead = {n: c for n, c in failed.items() if n != "sim_clock"}
+        clock_code = codes.get("sim_clock")
+        if clock_code is not None and clock_code < 0:
+            dead["sim_clock"] = clock_code             # the master itself was killed
         who = ", ".join(f"{n} ({'killed by signal ' + str(-c) if c < 0 else 'exit ' + str(c)})"
                         for n, c in dead.items()) or ("sim_clock" if failed else
                                                       "sim_clock did not finish")
-        bag = f"bag {out}" + ("" if out.exists() else " (not written)")
-        print(f"dct-sim run: failed: {who}" + (f": {reason}" if reason else "") + f"; {bag}",
-              file=sys.stderr)
-        for n in failed:
-            tail = nodes.tail(n)
+        numerical = codes.get("sim_clock") == 3 and not dead
+        if numerical:
+            who = reason.split(":")[0]              # "numerical failure in <node> at step k"
+            reason = reason[len(who) + 1:].strip()
+        if not out.exists():
+            bag = f"bag {out} (not written)"
+        elif "recorder" in dead:
+            bag = f"bag {out} (cut short: the completed chunks are readable)"
+        else:
+            bag = f"bag {out}"
+        print(f"dct-sim run: failed: {who}" + (f": {reason}" if reason else "") + f"; {bag}; "
+              f"node logs in {log_dir}", file=sys.stderr)
+        for n, c in failed.items():
+            tail = nodes.tail(n) if c > 0 and n != "sim_clock" else ""
             if tail:
                 print(f"  last lines of {n} ({nodes.logs[n]}):\n{tail}", file=sys.stderr)
-        print(f"  node logs in {log_dir}", file=sys.stderr)
-        return 1
+        return 3 if numerical else 1
     from dct_sim.bags.series import SeriesError, series_from_bag
     try:
-        series = series_from_bag(out, macro_step_s=h)
+        series = series_from_bag(out, macro_step_s=h,
+                                 run_id=status.run_id if status is not None else None)
     except (SeriesError, OSError) as err:
         raise UserError(f"cannot read the recorded bag: {err}", code=1) from None
     summary = summarise(series, engine, h, wall)
     print(format_summary(summary))
     if args.realtime and status is not None:
         print(f"  real-time overruns     {status.overruns}")
+    if status is not None and status.rejected_messages:
+        print(f"  rejected inputs        {status.rejected_messages} (bad or stale messages, "
+              "ignored; see the node logs)")
     print(f"bag {out}")
     if summary_path is not None:
         summary_path.parent.mkdir(parents=True, exist_ok=True)
