@@ -97,10 +97,21 @@ def test_interrupt_stops_every_child(procs, tmp_path, sig, code):
     os.kill(child.pid, sig)
     assert child.wait(5) == code, child.describe()
     assert wait_until(lambda: not any(_alive(k) for k in kids), 3.0 - (time.monotonic() - t0))
-    assert time.monotonic() - t0 < 3.0
+    gone = time.monotonic() - t0
+    assert gone < 3.0
+    print(f"{sig.name}: exit {code} and every child gone {gone:.2f} s after the signal")
     assert "interrupted" in child.stderr()
     assert no_traceback([child.stderr()])
     assert (out / "metadata.yaml").is_file()        # the recorder finalized the bag
+    # ... readable by the mcap library, summary and all, every recorded step whole
+    from bag_check import read_bag
+    bag = read_bag(out)
+    assert bag.finalized
+    (run_id,) = bag.run_ids()
+    complete = bag.complete_steps(run_id)
+    assert complete and complete == set(range(len(complete)))
+    custom = bag.metadata["rosbag2_bagfile_information"].get("custom_data") or {}
+    assert "recording" not in custom
 
 
 def test_dead_node_reported_in_one_line(procs, tmp_path):
