@@ -98,3 +98,8 @@ def test_orifice_law_is_the_sharp_edged_one_above_the_transition(actuator):
     assert dq == pytest.approx(exact / (2 * dp), rel=1e-3)
     assert actuator._flow(actuator._orifice_k, -dp)[0] == pytest.approx(-q)
     assert math.isfinite(actuator._flow(actuator._orifice_k, 0.0)[1])
+
+
+def test_newton_failure_stops_with_a_diagnostic(actuator):
+    with pytest.raises(FloatingPointError, match="did not converge in 30 Newton iterations"):
+        actuator._chamber_step(1e5, float("nan"), actuator.p.dead_volume_m3, 0.0, 1e-5)

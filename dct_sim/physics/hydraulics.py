@@ -7,7 +7,8 @@ piston to drain, and the volume change of the moving piston. The orifice law is 
 below ``transition_pressure_pa`` (laminar flow), which keeps dQ/dp finite at zero pressure drop.
 Integration: backward Euler with Newton per chamber, sub-steps of ``sub_step_s``; it is
 L-stable for this stiff system (pressure time constants of tens of microseconds), so the step
-size is set by accuracy only.
+size is set by accuracy only. Newton converges in at most 11 iterations in the paper's scenario;
+if it has not after 30, the step raises FloatingPointError (the run stops with a diagnostic).
 """
 from __future__ import annotations
 
@@ -114,8 +115,11 @@ class Actuator:
             if p < 0.0:              # no pressure below zero: cavitation floor
                 p = 0.0
             if abs(dp) < 1e-3:       # 1 mPa
-                break
-        return p
+                return p
+        raise FloatingPointError(
+            f"hydraulic chamber pressure did not converge in 30 Newton iterations "
+            f"(pressure {p:.6g} Pa, last correction {dp:.3g} Pa, source {p_src:.6g} Pa, "
+            f"volume {volume_m3:.3g} m^3, volume rate {dvdt:.3g} m^3/s)")
 
     def _settled(self, p: float, p_src: float, h: float) -> bool:
         """Would the pressure move by less than 100 Pa over h with the sleeve at rest?"""
