@@ -18,6 +18,7 @@ from dct_sim.config import SimConfig
 from dct_sim.physics import powertrain as pt
 from dct_sim.physics.engine import EngineInputs, make_engine
 from dct_sim.physics.hydraulics import Actuator, ActuatorInputs
+from dct_sim.physics.numerics import nonfinite_fields, numerical_failure_text
 from dct_sim.physics.plant import BLOCKING, FREE_FLY_HUB, INDEXING, LOCKED, NEUTRAL, \
     PHASE_NAMES, UNBLOCKING, Plant, PlantInputs
 from dct_sim.physics.tcu import ReferenceTcu, TcuInputs, TcuParams
@@ -149,9 +150,8 @@ def simulate(config: SimConfig, engine_model: str | None = None, macro_step_s: f
 
 
 def _check_finite(what: str, outputs, t_s: float, phase: int, inputs) -> None:
-    """FloatingPointError with the diagnostic the nodes give (dct_sim.nodes.validation) if a
+    """FloatingPointError with the diagnostic the nodes give (dct_sim.physics.numerics) if a
     float of ``outputs`` is not finite."""
-    from dct_sim.nodes.validation import nonfinite_fields, numerical_failure_text
     bad = nonfinite_fields(outputs)
     if bad:
         raise FloatingPointError(numerical_failure_text(what, bad, t_s, phase, inputs))
