@@ -635,3 +635,14 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
 
 def run_main(cls, argv=None) -> None:
     sys.exit(main_entry(cls, argv, name=getattr(cls, "role", "")))
+
+
+def shutdown_node(node, old_handlers: dict) -> None:
+    """End of a node's main(): destroy the node, shut rclpy down, restore the signal handlers."""
+    import rclpy
+    if node is not None:
+        node.destroy_node()
+    if rclpy.ok():
+        rclpy.shutdown()
+    for sig, handler in old_handlers.items():
+        signal.signal(sig, handler)

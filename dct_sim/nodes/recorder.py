@@ -48,6 +48,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from dct_sim import topics as T
+from dct_sim.nodes.common import shutdown_node
 from dct_sim.bags import cdr
 
 PARTICIPANT = "recorder"
@@ -450,12 +451,7 @@ def main(argv: list[str] | None = None) -> int:
                 time.sleep(0.05)       # let DDS deliver it before the participant goes away
             except Exception:  # noqa: BLE001
                 pass
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-        for s, h in old.items():
-            signal.signal(s, h)
+        shutdown_node(node, old)
     return rc
 
 

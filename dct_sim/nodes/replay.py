@@ -22,6 +22,7 @@ import sys
 import time
 
 from dct_sim import topics as T
+from dct_sim.nodes.common import shutdown_node
 
 
 class ReplayError(Exception):
@@ -163,12 +164,7 @@ def replay(bag: str, rate: float = 1.0, loop: bool = False, topics: list[str] | 
         return {"published": rp.published, "clock": rp.clock_published,
                 "stopped": is_stopped()}
     finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-        for s, h in old.items():
-            signal.signal(s, h)
+        shutdown_node(node, old)
 
 
 # -- dct-sim replay ---------------------------------------------------------------------------
@@ -233,12 +229,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         return 0
     finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-        for s, h in old.items():
-            signal.signal(s, h)
+        shutdown_node(node, old)
 
 
 if __name__ == "__main__":
