@@ -13,3 +13,10 @@ float64 torque_nm             # engine torque applied to the engine DOF, held ov
 float64 crank_angle_rad       # crank angle used, wrapped to [0, 4*pi) (one four-stroke cycle)
 float64 speed_rad_s           # engine speed used
 float64 throttle              # throttle used, 0..1
+
+# Multi-rate exchange: the torque as a function of crank angle over the exchange step. The plant
+# evaluates it at its own engine angle in every internal sub-step (linear interpolation, clamped
+# to the table); an empty table means torque_nm held over the step.
+float64 table_crank_angle_start_rad  # unwrapped engine angle of table_torque_nm[0]
+float64 table_crank_angle_step_rad   # spacing of the table, > 0 when the table is not empty
+float64[] table_torque_nm

@@ -12,3 +12,13 @@ uint8 KIND_LEAVE = 2
 uint8 kind
 bool lockstep                 # false: a real-time participant the master must not wait for
 uint64 rejected_messages      # input messages this participant has rejected in this run so far
+
+# KIND_HEARTBEAT: sent every heartbeat period from a thread of its own, also while the participant
+# computes; `step` = the last step whose outputs it has published (0 before the first).
+uint8 KIND_HEARTBEAT = 3
+uint8 KIND_PROGRESS = 4       # the recorder: every step up to `step` is held (flow control)
+# real-time mode (the plant): late exchange periods so far and their lateness
+uint64 late_periods
+float64 lateness_p50_s
+float64 lateness_p99_s
+float64 lateness_max_s

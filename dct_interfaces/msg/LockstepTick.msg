@@ -6,3 +6,13 @@ uint32 run_id                 # changes with every new sim_clock run
 uint64 step
 float64 macro_step_s          # t_k+1 - t_k
 bool final                    # last step of the run: participants reset after acknowledging it
+
+# The end condition of the run (dct_sim.cosim.RunClock): the plant marks the last PlantState final.
+float64 end_time_s
+float64 end_after_lockup_s
+uint8 COMMAND_START = 0       # start run_id at step 0 (repeated until every participant has started)
+uint8 COMMAND_RESEND = 1      # the run stalled at `step`: re-send your latest outputs
+uint8 COMMAND_STOP = 2        # end the run now (failure or interruption; reason in /dct/run/status)
+uint8 command
+bool realtime                 # pace the exchange steps on the wall clock (HIL)
+string[] roster               # participants of the run (node role names)

@@ -44,3 +44,14 @@ float64 engine_speed_rad_s    # = speed_rad_s[0], for consumers that need only t
 float64 engine_crank_angle_rad  # engine angle wrapped to [0, 4*pi)
 float64 vehicle_resistance_torque_nm  # eq. 9, at the wheels
 float64 lockup_impulse_nm     # on the step of lockup: |angular impulse of the merge| / macro step; else 0
+
+# Events inside the step that ended at t_k, at the plant's internal resolution (not the exchange
+# grid): event_kinds[i] happened at event_times_s[i]. Kinds 0-7: the phase PHASE_* was entered;
+# EVENT_CONE_STICK / EVENT_CONE_SLIP: the cone clutch stuck / broke away.
+uint8 EVENT_CONE_STICK = 8
+uint8 EVENT_CONE_SLIP = 9
+float64[] event_times_s
+uint8[] event_kinds
+float64 step_peak_sync_torque_nm     # max |sync torque| over the internal sub-steps of that step
+float64 step_peak_sleeve_force_n     # max axial sleeve force over the internal sub-steps of that step
+bool final                    # the run ends with this step: no further PlantState follows

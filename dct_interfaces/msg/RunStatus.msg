@@ -14,3 +14,10 @@ string[] participants         # lockstep participants sim_clock waits for in thi
 uint8 phase                   # synchroniser phase (PlantState.PHASE_*) at the last step
 uint64 overruns               # real-time mode: steps that finished after their wall deadline
 uint64 rejected_messages      # input messages rejected by participants (bad values, stale steps)
+
+# real-time mode: exchange periods that completed after their wall-clock deadline, and lateness
+uint64 late_periods
+float64 lateness_p50_s
+float64 lateness_p99_s
+float64 lateness_max_s
+string tcu                    # who drove the run: our `tcu`, a foreign lockstep TCU, or free-running
