@@ -72,9 +72,19 @@ class RunClock:
 
     def __init__(self, config: SimConfig, macro_step_s: float):
         sc = config.scenario
-        self.h = macro_step_s
-        self.n_max = int(math.floor(sc.end_time_s / macro_step_s + 1e-9))
-        self.after_lockup = sc.end_after_lockup_s
+        self._set(macro_step_s, sc.end_time_s, sc.end_after_lockup_s)
+
+    @classmethod
+    def from_times(cls, macro_step_s: float, end_time_s: float, end_after_lockup_s: float):
+        """The same clock from the values a START tick carries (the plant node)."""
+        clock = cls.__new__(cls)
+        clock._set(macro_step_s, end_time_s, end_after_lockup_s)
+        return clock
+
+    def _set(self, h: float, end_time_s: float, end_after_lockup_s: float) -> None:
+        self.h = h
+        self.n_max = int(math.floor(end_time_s / h + 1e-9))
+        self.after_lockup = end_after_lockup_s
         self.lockup_step: int | None = None
 
     def finished(self, k: int, locked: bool) -> bool:

@@ -20,14 +20,14 @@ float64 sleeve_velocity_m_s   # mean sleeve velocity over [t_k-1, t_k] the press
 bool engage_solenoid_on       # solenoid states after the delay
 bool release_solenoid_on
 
-# Multi-rate exchange: the piston force predicted over the exchange step at t_k + i*force_table_step_s
-# (chambers integrated ahead with the sleeve moving at sleeve_velocity_m_s); the plant interpolates
-# in time and adds force_velocity_gradient_n_s_m * (v - sleeve_velocity_m_s). Empty: piston_force_n held.
-float64 force_table_step_s
-float64[] force_table_n
 # The TCU command this output applied (a free-running TCU: the latest one held; run_id 0 then).
 # command_valid false: no command was ever received (both solenoids off).
 bool command_valid
 uint32 command_run_id
 uint64 command_step
 builtin_interfaces/Time command_stamp
+# Multi-rate exchange: the piston force predicted over the exchange step at t_k + i*force_table_step_s
+# (chambers integrated ahead with the sleeve moving at sleeve_velocity_m_s); the plant interpolates
+# in time and adds force_velocity_gradient_n_s_m * (v - sleeve_velocity_m_s). Empty: piston_force_n held.
+float64 force_table_step_s
+float64[] force_table_n

@@ -22,3 +22,5 @@ uint64 late_periods
 float64 lateness_p50_s
 float64 lateness_p99_s
 float64 lateness_max_s
+uint8 phase                   # the plant: synchroniser phase (PlantState.PHASE_*) at its last step
+string note                   # the plant's final ACK: why the run ended (end time, after lockup)

@@ -1,5 +1,6 @@
-# Published by the `plant` node on /dct/plant/state at the start of every lockstep step k
-# (state at t_k, before inputs of step k are applied). Consumed by engine, actuator, TCU, recorder.
+# Published by the `plant` node on /dct/plant/state: PlantState(k) is its state at t_k = k*H (H the
+# exchange step), published as soon as the step before it is integrated (PlantState(0) when the
+# run starts). Consumed by engine, actuator, TCU and recorder (docs/NODES.md, docs/TCU_CONTRACT.md).
 #
 # Degrees of freedom, in this order (dof_names carries them too):
 #  open synchroniser, 15 DOF:
@@ -8,18 +9,13 @@
 #  closed synchroniser (after lockup), 14 DOF: as above with gear2 and sync2 merged into
 #   5 gear2_sync2, and the later ones shifted down by one.
 # Angles and speeds are in each element's own coordinate (gear ratios are in config/powertrain.yaml).
+# The fixed-size fields come first and the arrays last, so that a consumer reads what it needs at
+# fixed offsets of the serialized message (dct_sim/nodes/wire.py).
 std_msgs/Header header
 uint32 run_id
 uint64 step
 
-uint8 dof_count               # 15 open, 14 closed
-string[] dof_names
-float64[] angle_rad
-float64[] speed_rad_s
-
-float64 sleeve_position_m     # axial sleeve travel from neutral, positive towards the target gear
-float64 sleeve_velocity_m_s
-float64 sleeve_force_n        # net axial force on the sleeve used by the chamfer/cone laws
+bool final                    # the run ends with this step: no further PlantState of this run follows
 
 uint8 PHASE_NEUTRAL = 0       # sleeve held by the detent
 uint8 PHASE_DETENT = 1        # detent breached, sleeve leaving neutral
@@ -30,6 +26,13 @@ uint8 PHASE_FREE_FLY_HUB = 5  # sleeve slides over the ring to the hub chamfers
 uint8 PHASE_INDEXING = 6      # hub chamfers turn the gear into alignment
 uint8 PHASE_LOCKED = 7        # sleeve interlocked with the hub: 14 DOF
 uint8 phase
+bool cone_stuck               # cone clutch in stiction
+bool locked                   # synchroniser locked (14 DOF)
+uint8 dof_count               # 15 open, 14 closed
+
+float64 sleeve_position_m     # axial sleeve travel from neutral, positive towards the target gear
+float64 sleeve_velocity_m_s
+float64 sleeve_force_n        # net axial force on the sleeve used by the chamfer/cone laws
 
 # Torques are means over the step that ended at t_k (0 at step 0), on gear2, in its coordinate.
 float64 cone_torque_nm        # torque of the cone clutch on gear2 (eq. 4)
@@ -37,13 +40,17 @@ float64 chamfer_torque_nm     # torque of the blocking/indexing chamfers (eq. 5)
 float64 sync_torque_nm        # total synchroniser torque on gear2 (the reaction acts on sync2),
                               # including the lockup impulse on the step of lockup
 float64 slip_speed_rad_s      # gear2 speed - sync2 speed
-bool cone_stuck               # cone clutch in stiction
-bool locked                   # synchroniser locked (14 DOF)
 
 float64 engine_speed_rad_s    # = speed_rad_s[0], for consumers that need only the engine
 float64 engine_crank_angle_rad  # engine angle wrapped to [0, 4*pi)
 float64 vehicle_resistance_torque_nm  # eq. 9, at the wheels
-float64 lockup_impulse_nm     # on the step of lockup: |angular impulse of the merge| / macro step; else 0
+float64 lockup_impulse_nm     # on the step of lockup: |angular impulse of the merge| / step; else 0
+float64 step_peak_sync_torque_nm     # max |sync torque| over the internal sub-steps of the step that ended at t_k
+float64 step_peak_sleeve_force_n     # max axial sleeve force over the internal sub-steps of that step
+
+string[] dof_names
+float64[] angle_rad
+float64[] speed_rad_s
 
 # Events inside the step that ended at t_k, at the plant's internal resolution (not the exchange
 # grid): event_kinds[i] happened at event_times_s[i]. Kinds 0-7: the phase PHASE_* was entered;
@@ -52,6 +59,3 @@ uint8 EVENT_CONE_STICK = 8
 uint8 EVENT_CONE_SLIP = 9
 float64[] event_times_s
 uint8[] event_kinds
-float64 step_peak_sync_torque_nm     # max |sync torque| over the internal sub-steps of that step
-float64 step_peak_sleeve_force_n     # max axial sleeve force over the internal sub-steps of that step
-bool final                    # the run ends with this step: no further PlantState follows

@@ -1,43 +1,42 @@
 """What every dct_sim node shares: start-up and clean shutdown, a lean single-threaded spin
-loop, and the lockstep participant protocol (docs/ARCHITECTURE.md, docs/NODES.md).
+loop (:class:`Spinner`), heartbeats (:class:`Heartbeat`) and the participant shell of the
+data-driven lockstep (:class:`LockstepNode`). The rules of a step are in
+``dct_sim.nodes.protocol``; the bytes on the wire in ``dct_sim.nodes.wire``.
 
-Lockstep, from a participant's side (``LockstepNode``):
+A participant (``LockstepNode``):
 
-* while idle (no tick for ``JOIN_PERIOD_S``), announce yourself: ``LockstepAck`` kind JOIN with
-  ``participant`` = role and ``lockstep`` = true, every ``JOIN_PERIOD_S``; the same message is
-  the heartbeat of a participant that is waiting inside a run;
-* on ``LockstepTick`` (run r, step k): a new ``run_id`` starts a new run from the initial state
-  (only at k = 0; a run first seen at a later step is ignored); then ``begin_step`` (the plant
-  publishes its state at t_k here), then wait until every input of step k (messages stamped
-  run r, step k) is there, ``compute`` (publish the outputs of step k) and acknowledge with
-  kind ACK. Inputs that arrive before their tick are kept (at most ``PENDING_LIMIT`` per topic);
-  inputs with bad values or a stamp that is not t_k (``dct_sim.nodes.validation``), of another
-  run or step, or a second, different one for a step are rejected: counted (``rejected``,
-  sent in every ACK) and warned about (throttled); a re-sent copy is ignored silently.
-* numerical failure: ``compute`` raising :class:`NumericalFailure` (non-finite outputs, via
-  ``check_outputs``) or an ArithmeticError/ValueError from the physics: nothing of the step
-  is published, no ACK; a FAILED RunStatus with the diagnostic goes out and the run ends.
-* a tick with ``final`` set: compute and acknowledge it as usual, then reset and go back to
-  idle. A final tick that repeats the step just acknowledged (the master learnt only after
-  step k that it was the last one) is acknowledged again without recomputing.
-* a ``RunStatus`` DONE or FAILED for the current run ends it too (reset, idle).
+* announces itself while idle: LockstepAck JOIN (``participant`` = role, ``lockstep`` = true)
+  every ``protocol.HEARTBEAT_PERIOD_S``, from the heartbeat thread; inside a run the same thread
+  sends HEARTBEAT with the last step completed, also while the node computes;
+* starts run r on LockstepTick START (r, roster, exchange step, end condition); inputs of run r's
+  step 0 that arrive before the START are kept;
+* takes its inputs raw (``take_message(..., raw=True)``) and reads the fixed fields in place;
+  an input is rejected -- counted (``rejected``, in every heartbeat) and warned about, throttled --
+  when its values are bad (non-finite, dof_count), its stamp is not t_k, or it is of another run or
+  a step that is neither current nor early; a re-sent copy is ignored silently;
+* computes step k (``compute``) as soon as every input of k is held, publishes its outputs
+  (pre-serialized bytes) and keeps them for a RESEND; after the step ``PlantState.final`` marks as
+  the last one it sends ACK for it and the run is over;
+* numerical failure (``compute`` raising :class:`NumericalFailure`, or an ArithmeticError or
+  ValueError from the physics): nothing of the step is published; a FAILED RunStatus with the
+  diagnostic goes out and the run ends. A ``RunStatus`` DONE or FAILED of the run, or a STOP
+  tick, ends it too.
 
-The spin loop (``Spinner``) waits on one rcl wait set with the node's subscriptions, services
-and the SIGINT/SIGTERM guard condition and calls the callbacks itself: no executor, no
-callback groups, no per-step allocation in Python beyond the messages rclpy creates, no
-logging per step. Parameter services keep working (``ros2 param get``).
+The spin loop waits on one rcl wait set with the node's subscriptions, services and the
+SIGINT/SIGTERM guard condition and calls the callbacks itself: no executor, no callback groups,
+no logging per step. Parameter services keep working (``ros2 param get``).
 """
 from __future__ import annotations
 
+import math
 import os
 import signal
 import sys
 import time
 from typing import Callable
 
-JOIN_PERIOD_S = 0.2
 HOT_TIMEOUT_S = 0.02      # a hot wait that long with nothing: wait on everything once
-PENDING_LIMIT = 8
+IDLE_WAIT_S = 0.2
 DISCOVERY_RANGE_VAR = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 
 ROLES = ("engine", "actuator", "plant", "tcu", "recorder")
@@ -86,7 +85,8 @@ class Spinner:
         """Re-read the node's entities (call after creating or destroying one)."""
         subs = list(self.node.subscriptions)
         srvs = list(self.node.services)
-        self._subs = [(s.handle, s.msg_type, s.callback) for s in subs]
+        self._subs = [(s.handle, s.msg_type, s.callback, bool(getattr(s, "raw", False)))
+                      for s in subs]
         self._sub_handles = [s.handle for s in subs]
         self._srvs = srvs
         self._srv_handles = [s.handle for s in srvs]
@@ -118,13 +118,16 @@ class Spinner:
         ws.add_guard_condition(self._gc.handle)
         ws.wait(int(timeout_s * 1e9) if timeout_s >= 0 else -1)
         took = False
-        for h, msg_type, callback in self._subs:
+        for h, msg_type, callback, raw in self._subs:
             while True:
-                got = h.take_message(msg_type, False)
+                got = h.take_message(msg_type, raw)
                 if got is None:
                     break
                 took = True
-                callback(got[0])
+                if raw:
+                    callback(got[0], got[1])
+                else:
+                    callback(got[0])
         if not hot and self._srvs and ws.get_ready_entities("service"):
             self._serve()
         if not self.context.ok():
@@ -224,25 +227,33 @@ def use_sim_time(node) -> None:
         node.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
 
 
-class _TickClock:
-    """Looks like rosgraph_msgs/Clock to rclpy's TimeSource."""
-    __slots__ = ("clock",)
+# --------------------------------------------------------------------------- heartbeats
 
-    def __init__(self, stamp):
-        self.clock = stamp
+class Heartbeat:
+    """A daemon thread that calls ``beat()`` every ``period_s``, whatever the main thread does
+    (a long physics step, a wait): the master tells a busy participant from a dead or stopped one
+    by these, and a hung one by its progress (``protocol.culprit``)."""
 
+    def __init__(self, beat: Callable[[], None], period_s: float):
+        import threading
+        self._beat, self._period = beat, period_s
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="heartbeat", daemon=True)
 
-def clock_from_ticks(node) -> bool:
-    """With ``use_sim_time``, drive the node's ROS clock from the lockstep ticks (stamp t_k,
-    the same value sim_clock publishes on /clock together with the tick) instead of a /clock
-    subscription of its own: one DDS delivery less per step and participant. True if done."""
-    ts = getattr(node, "_time_source", None)
-    sub = getattr(ts, "_clock_sub", None)
-    if ts is None or sub is None or not hasattr(ts, "clock_callback"):
-        return False
-    node.destroy_subscription(sub)
-    ts._clock_sub = None
-    return True
+    def start(self) -> None:
+        self._thread.start()
+
+    def _loop(self) -> None:
+        while not self._stop.wait(self._period):
+            try:
+                self._beat()
+            except Exception:   # noqa: BLE001 - context shut down under us: the node is ending
+                return
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=1.0)
 
 
 # --------------------------------------------------------------------------- participants
@@ -253,134 +264,128 @@ def _node_base():
 
 
 class LockstepNode(_node_base()):  # type: ignore[misc]
-    """A lockstep participant. Subclasses set ``role``, call ``add_input`` for every input
-    topic and implement ``reset``, ``compute`` and optionally ``begin_step``."""
+    """A lockstep participant. Subclasses set ``role``, call ``add_input`` for every input topic
+    and implement ``reset``, ``compute`` and optionally ``begin_run`` and ``ready``."""
 
     role = ""
 
     def __init__(self, node_name: str, sections: tuple[str, ...] = (), extra_params=()):
         super().__init__(node_name)
+        import threading
         from dct_interfaces.msg import LockstepAck, LockstepTick, RunStatus
         from dct_sim import topics
+        from dct_sim.nodes import protocol, validation
         from dct_sim.ros_params import declare_config, node_parameter
         self._topics = topics
+        self.P = protocol
         self.physics = node_parameter(self, "physics", True, "true or false",
                                       description="false: skip the physics (benchmarks only)")
         self.config = declare_config(self, sections, extra=("physics", *extra_params)) \
             if sections else None
         use_sim_time(self)
-        self._clock_from_tick = clock_from_ticks(self)
         self._ack_msg = LockstepAck()
         self._ack_msg.participant = self.role
         self._ack_msg.lockstep = True
-        # LockstepAck.rejected_messages (if the message has it): this participant's count,
-        # summed by sim_clock into RunStatus.rejected_messages
-        self._ack_counts = hasattr(self._ack_msg, "rejected_messages")
+        self._ack_lock = threading.Lock()
         self._ack_pub = self.create_publisher(LockstepAck, topics.LOCKSTEP_ACK,
                                               topics.qos_for(topics.LOCKSTEP_ACK))
-        self._ack_publish = self._ack_pub.handle.publish
         self._tick_sub = self.create_subscription(LockstepTick, topics.LOCKSTEP_TICK,
                                                   self._on_tick,
                                                   topics.qos_for(topics.LOCKSTEP_TICK))
-        self._hot = [self.create_subscription(RunStatus, topics.RUN_STATUS, self._on_status,
-                                              topics.qos_for(topics.RUN_STATUS))]
+        self.create_subscription(RunStatus, topics.RUN_STATUS, self._on_status,
+                                 topics.qos_for(topics.RUN_STATUS))
         # a participant whose physics fails publishes a FAILED RunStatus of its own (the
         # diagnostic) instead of its outputs; sim_clock takes it over (docs/RELIABILITY.md)
         self._status_pub = self.create_publisher(RunStatus, topics.RUN_STATUS,
                                                  topics.qos_for(topics.RUN_STATUS))
-        from dct_sim.nodes import validation
-        self._value_problem = validation.value_problem
-        self._stamp_problem = validation.stamp_problem
         self._reject_log = validation.RejectLog(self.get_logger().warning)
-        self._prev_have: dict[str, object] = {}
+        self._isfinite = math.isfinite
         self.failure: str | None = None       # the last numerical failure (diagnostic)
-        #: True: a tick starts this participant's step (the plant), so the tick is always
-        #: waited on; False: a data input does, and ticks are taken when that input wakes us
-        self.tick_starts_step = False
-        self._required: list[str] = []
-        self._cold_inputs: list[str] = []
-        self._outputs: list = []
-        self._pending: dict[str, dict] = {}
-        self.have: dict[str, object] = {}
-        self.run_id: int | None = None       # current (or last) run
+        self.flow = protocol.StepInputs(())
+        self._decoders: dict[str, tuple] = {}   # topic -> (codec, float positions)
+        self._input_topics: list[str] = []
+        self._cold: set[str] = set()
+        self._prestart: dict[int, list] = {}    # run -> [(topic, step, fields)] before START
+        self._outputs: list = []                # [publish, last bytes] per output
+        self.spec = None                        # protocol.RunSpec of the current run
+        self.run_id: int | None = None
         self.running = False
-        self.k = -1
         self.h = 0.0
+        self.k = 0                              # step being computed (the flow's current one)
         self.t_k = 0.0
-        self.final = False
-        self.done = True
+        self.completed = -1                     # last step whose outputs went out
         self.rejected = 0
-        self.run_participants: dict[int, tuple[str, ...]] = {}
         self._ended_runs: list[int] = []
-        self._last_tick = 0.0
-        self._last_join = 0.0
         self._spinner: Spinner | None = None
+        self._heartbeat = Heartbeat(self._beat, protocol.HEARTBEAT_PERIOD_S)
 
     # -- inputs --------------------------------------------------------------------------
-    def add_input(self, topic: str, msg_type, required: bool = True, callback=None,
-                  hot: bool = True):
-        """Subscribe an input topic whose messages carry ``run_id`` and ``step``.
-
+    def add_input(self, topic: str, msg_type, hot: bool = True):
+        """Subscribe an input topic (raw bytes, fixed fields read in place by ``wire``).
         ``hot`` false: the input does not wake the node by itself -- it is taken when another
-        input (the one that usually comes last in a step) does; only if that one is there and
-        this one is not does the node wait on everything."""
-        self._pending[topic] = {}
-        if required:
-            self._required.append(topic)
+        input (the one that usually comes last in a step) does."""
+        from dct_sim.nodes.wire import codec
+        c = codec(msg_type)
+        floats = tuple(i + 3 for i, (_, code, _) in enumerate(c.fixed) if code == "d")
+        self._decoders[topic] = (c, floats)
+        self._input_topics.append(topic)
+        sub = self.create_subscription(msg_type, topic,
+                                       lambda data, info=None, _t=topic: self._on_raw(_t, data),
+                                       self._topics.qos_for(topic), raw=True)
+        sub.hot = hot
         if not hot:
-            self._cold_inputs.append(topic)
-        handler = callback or (lambda msg, _t=topic: self._on_input(_t, msg))
-        sub = self.create_subscription(msg_type, topic, handler, self._topics.qos_for(topic))
-        if hot:
-            self._hot.append(sub)
+            self._cold.add(topic)
         return sub
-
-    def set_required(self, topics_: list[str]) -> None:
-        self._required = list(topics_)
 
     def reject(self, topic: str, why: str) -> None:
         """Count a rejected input message and warn (throttled, ``validation.RejectLog``)."""
         self.rejected += 1
         self._reject_log.note(topic, why)
 
-    def _on_input(self, topic: str, msg) -> None:
-        # values first (NaN/inf, array lengths: dct_sim/nodes/validation.py), then run, step
-        # and stamp; a re-sent copy of a message already held is ignored, not counted
-        why = self._value_problem(topic, msg)
+    def value_problem(self, topic: str, fields: tuple) -> str | None:
+        """Why the fixed fields of an input are unacceptable, or None (default: a float that is
+        not finite; nodes add their own rules)."""
+        c, floats = self._decoders[topic]
+        isfinite = self._isfinite
+        for i in floats:
+            if not isfinite(fields[i]):
+                return f"non-finite {c.fixed_names[i - 3]} ({fields[i]})"
+        return None
+
+    def _on_raw(self, topic: str, data) -> None:
+        c = self._decoders[topic][0]
+        try:
+            fields = c.decode_fixed(data)
+        except ValueError as err:
+            self.reject(topic, f"malformed message ({err})")
+            return
+        why = self.value_problem(topic, fields)
         if why is not None:
             self.reject(topic, why)
             return
-        run_id, step = msg.run_id, msg.step
-        if run_id == self.run_id and self.running:
+        _, run_id, step = fields[0], fields[1], fields[2]
+        if self.running and run_id == self.run_id:
+            if topic not in self.flow.topics:
+                self.reject(topic, f"not an input of run {run_id} (its publisher is not in the roster)")
+                return
+            why = self._stamp_problem(fields[0], step)
+            if why is None:
+                why = self.flow.offer(topic, step, (fields, data), _same_fields)
+            if why is not None:
+                self.reject(topic, why)
+                return
             if step == self.k:
-                why = self._stamp_problem(msg, step, self.h)
-                if why is not None:
-                    self.reject(topic, why)
-                    return
-                held = self.have.get(topic)
-                if held is not None:
-                    if held != msg:
-                        self.reject(topic, f"a second, different message for step {step}")
-                    return
-                if self.done:
-                    self.reject(topic, f"step {step} arrived after the step was computed")
-                    return
-                if not self.accept(topic, msg):
-                    self.reject(topic, "refused by the node")
-                    return
-                self.have[topic] = msg
                 self._maybe_compute()
-                return
-            if step == self.k + 1:
-                self._keep_early(topic, msg, self.h)
-                return
-            if step + 1 == self.k and self._prev_have.get(topic) == msg:
-                return                         # a re-send of the previous step (re-tick)
-            self.reject(topic, f"step {step} {'in the past' if step < self.k else 'in the future'}"
-                        f" (current step {self.k} of run {self.run_id})")
             return
-        if run_id != self.run_id and run_id not in self._ended_runs and step == 0:
-            self._keep_early(topic, msg, self.h)   # a new run's first step, before its tick
+        if step == 0 and run_id not in self._ended_runs and run_id != self.run_id:
+            if fields[0] != 0:
+                self.reject(topic, f"step 0 stamped {fields[0] * 1e-9:.9g} s (expected 0)")
+                return
+            held = self._prestart.setdefault(run_id, [])
+            if len(self._prestart) > 4:
+                del self._prestart[next(iter(self._prestart))]
+            if len(held) < 16:
+                held.append((topic, step, (fields, data)))
             return
         if run_id == self.run_id:
             self.reject(topic, f"run_id {run_id}: that run has ended")
@@ -388,102 +393,98 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
             self.reject(topic, f"run_id {run_id} step {step} is not the current run "
                         f"({self.run_id if self.running else 'none'})")
 
-    def _keep_early(self, topic: str, msg, h: float) -> None:
-        """Keep an input of the next step (or of a new run's step 0) until its tick."""
-        why = self._stamp_problem(msg, msg.step, h)
-        if why is not None:
-            self.reject(topic, why)
-            return
-        if not self.accept(topic, msg):
-            self.reject(topic, "refused by the node")
-            return
-        pend = self._pending[topic]
-        key = (msg.run_id, msg.step)
-        held = pend.get(key)
-        if held is not None:
-            if held != msg:
-                self.reject(topic, f"a second, different message for step {msg.step}")
-            return
-        pend[key] = msg
-        if len(pend) > PENDING_LIMIT:
-            del pend[next(iter(pend))]
-            self.reject(topic, f"more than {PENDING_LIMIT} early messages waiting")
+    def _stamp_problem(self, stamp_ns: int, step: int) -> str | None:
+        want = int(round(step * self.h * 1e9))
+        if abs(stamp_ns - want) > self.h * 0.5e9:
+            when = "in the past" if stamp_ns < want else "in the future"
+            return f"stamp {stamp_ns * 1e-9:.9g} s {when} of step {step} (t = {want * 1e-9:.9g} s)"
+        return None
 
-    def accept(self, topic: str, msg) -> bool:
-        """Input validation hook (values): False rejects the message. Default: accept."""
-        return True
-
-    # -- lockstep ------------------------------------------------------------------------
+    # -- runs ----------------------------------------------------------------------------
     def _on_tick(self, msg) -> None:
-        self._last_tick = time.monotonic()
-        if self._clock_from_tick:
-            self._time_source.clock_callback(_TickClock(msg.header.stamp))
-        r, k = msg.run_id, msg.step
-        if r != self.run_id:
-            if r in self._ended_runs or k != 0:
-                return                         # an old run, or one we did not see start
+        P = self.P
+        cmd = getattr(msg, "command", P.START)
+        if cmd == P.START:
+            if msg.run_id == self.run_id or msg.run_id in self._ended_runs:
+                return                         # START repeated for a run we have (had)
+            if not (msg.macro_step_s > 0.0):
+                self.reject(self._topics.LOCKSTEP_TICK, f"START with exchange step {msg.macro_step_s}")
+                return
             if self.running:
                 self._end_run()
-            self.run_id, self.running, self.k, self.done = r, True, -1, True
-            self.rejected = 0                  # counted per run
-            self.h = msg.macro_step_s
-            self.reset()
-        elif not self.running:
-            return                             # ticks of a run we have finished
-        if k == self.k:
-            # a repeated tick: the master's late "that was the last step" (final), or a
-            # re-send because the step stalled (a reader matched after our first publish)
-            self._republish(k)
-            if self.done:
-                self._ack(k)
-                if msg.final:
-                    self._end_run()
-            return
-        if k != self.k + 1:
-            self.rejected += 1
-            return
-        self.k, self.final, self.done = k, msg.final, False
-        self.t_k = k * self.h
-        self._prev_have, self.have = self.have, {}
-        self.begin_step(k)
-        key = (r, k)
-        for topic, pend in self._pending.items():
-            if pend:
-                m = pend.pop(key, None)
-                for stale in [x for x in pend if x[0] != r or x[1] <= k]:
-                    del pend[stale]
-                    self.reject(topic, f"run_id {stale[0]} step {stale[1]} was never ticked")
-                if m is not None:
-                    self.have[topic] = m
+            self._start_run(P.RunSpec(msg.run_id, msg.macro_step_s, msg.end_time_s,
+                                      msg.end_after_lockup_s, tuple(msg.roster), msg.realtime))
+        elif cmd == P.RESEND and msg.run_id == self.run_id:
+            for publish, data in self._outputs:
+                if data is not None:
+                    publish(data)
+        elif cmd == P.STOP and msg.run_id == self.run_id and self.running:
+            self._end_run()
+
+    def _start_run(self, spec) -> None:
+        self.spec, self.run_id, self.running = spec, spec.run_id, True
+        self.h, self.k, self.t_k, self.completed, self.rejected = spec.exchange_step_s, 0, 0.0, -1, 0
+        for out in self._outputs:
+            out[1] = None
+        self.flow.reset(spec.run_id, self.inputs_for(spec))
+        self.reset()
+        early = self._prestart.pop(spec.run_id, [])
+        self._prestart.clear()
+        self.begin_run()
+        for topic, step, payload in early:
+            if topic in self.flow.topics or topic in self._decoders:
+                why = self.flow.offer(topic, step, payload, _same_fields)
+                if why is not None:
+                    self.reject(topic, why)
         self._maybe_compute()
 
+    def inputs_for(self, spec) -> tuple[str, ...]:
+        """Inputs this participant waits for in the run (default: the protocol's rule)."""
+        return self.P.inputs_of(self.role, "tcu" in spec.roster)
+
     def _maybe_compute(self) -> None:
-        if self.done:
-            return
-        have = self.have
-        for topic in self._required:
-            if topic not in have:
+        flow = self.flow
+        while self.running and flow.complete() and self.ready():
+            k = self.k
+            self.t_k = k * self.h
+            try:
+                final = self.compute(k, flow.have)
+            except NumericalFailure as err:
+                self._numerical_failure(str(err))
                 return
-        if not self.ready():
-            return
-        try:
-            self.compute(self.k, have)
-        except NumericalFailure as err:
-            self._numerical_failure(str(err))
-            return
-        except (ArithmeticError, ValueError) as err:    # numpy's LinAlgError is a ValueError
-            self._numerical_failure(
-                f"{type(err).__name__} in the {self.role} physics ({err}) at t = {self.t_k:.6g} s"
-                f" in phase {self._phase_name(have)}; inputs: {self.describe_inputs(have)}")
-            return
-        self.done = True
-        self._ack(self.k)
-        if self.final:
-            self._end_run()
+            except (ArithmeticError, ValueError) as err:   # numpy's LinAlgError is a ValueError
+                self._numerical_failure(
+                    f"{type(err).__name__} in the {self.role} physics ({err}) at t = {self.t_k:.6g} s"
+                    f" in phase {self.phase_name()}; inputs: {self.describe_inputs(flow.have)}")
+                return
+            if final:
+                self._ack(self.completed)
+                self._end_run()
+                return
+            flow.advance()
+            self.k = flow.k
 
     def ready(self) -> bool:
         """Extra condition before ``compute`` (default: none)."""
         return True
+
+    def fields(self, topic: str) -> tuple:
+        """Fixed fields of the held input ``topic`` of the current step."""
+        return self.flow.have[topic][0]
+
+    # -- outputs ---------------------------------------------------------------------------
+    def add_output(self, msg_type, topic: str):
+        """A raw publisher; returns ``send(bytes)``, which publishes and keeps the bytes for a
+        RESEND."""
+        pub = self.create_publisher(msg_type, topic, self._topics.qos_for(topic))
+        slot = [pub.handle.publish_raw, None]
+        self._outputs.append(slot)
+        publish = slot[0]
+
+        def send(data: bytes) -> None:
+            slot[1] = data
+            publish(data)
+        return send
 
     # -- numerical failure -------------------------------------------------------------------
     def check_outputs(self, what: str, outputs, t_s: float, phase: int, inputs) -> None:
@@ -495,22 +496,30 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
             raise NumericalFailure(numerical_failure_text(what, bad, t_s, phase, inputs))
 
     def describe_inputs(self, inputs: dict) -> str:
-        from dct_sim.nodes.validation import FINITE_FIELDS, describe_record
-        return "; ".join(
-            f"{topic}: " + describe_record((n, getattr(m, n)) for n in FINITE_FIELDS.get(topic, ()))
-            for topic, m in inputs.items())
+        parts = []
+        for topic, (fields, _) in inputs.items():
+            c = self._decoders[topic][0]
+            parts.append(f"{topic}: " + ", ".join(
+                f"{n} = {v:.6g}" if isinstance(v, float) else f"{n} = {v}"
+                for n, v in zip(c.fixed_names, fields[3:])))
+        return "; ".join(parts)
 
-    def _phase_name(self, inputs: dict) -> str:
+    def phase(self) -> int:
+        """Synchroniser phase of the current step (from PlantState, or the plant's own)."""
+        held = self.flow.have.get(self._topics.PLANT_STATE)
+        if held is not None:
+            return held[0][self._decoders[self._topics.PLANT_STATE][0].index("phase")]
+        return 0
+
+    def phase_name(self) -> str:
         from dct_sim.nodes.validation import PHASES
-        ps = inputs.get(self._topics.PLANT_STATE)
-        phase = ps.phase if ps is not None else getattr(getattr(self, "out", None), "phase", 0)
-        return PHASES[phase] if 0 <= phase < len(PHASES) else str(phase)
+        p = self.phase()
+        return PHASES[p] if 0 <= p < len(PHASES) else str(p)
 
     def _numerical_failure(self, diagnostic: str) -> None:
-        """Stop this run here: no output, no ACK; a FAILED RunStatus with the diagnostic, which
+        """Stop this run here: no output; a FAILED RunStatus with the diagnostic, which
         sim_clock takes over (and every participant ends the run on)."""
         from dct_interfaces.msg import RunStatus
-        from dct_sim.nodes.validation import PHASES
         reason = f"numerical failure in {self.role} at step {self.k}: {diagnostic}"
         self.failure = reason
         self.get_logger().error(reason)
@@ -518,66 +527,56 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         m.run_id, m.step, m.sim_time_s = self.run_id, max(self.k, 0), self.t_k
         set_stamp(m.header, self.t_k)
         m.state, m.reason = RunStatus.STATE_FAILED, reason
-        m.participants = list(self.run_participants.get(self.run_id, ()))
-        name = self._phase_name(self.have)
-        m.phase = PHASES.index(name) if name in PHASES else 0
+        m.participants = list(self.spec.roster) if self.spec else []
+        m.phase = self.phase()
         m.rejected_messages = self.rejected
         self._status_pub.publish(m)
         self._end_run()
 
-    def add_output(self, publish, msg) -> None:
-        """Register an output (publish function, its preallocated message) for re-sending."""
-        self._outputs.append((publish, msg))
-
-    def _republish(self, k: int) -> None:
-        for publish, msg in self._outputs:
-            if msg.run_id == self.run_id and msg.step == k:
-                publish(msg)
-
-    def _ack(self, k: int) -> None:
+    # -- acknowledgements and heartbeats ------------------------------------------------------
+    def _send_ack(self, kind: int, run_id: int, step: int, note: str = "") -> None:
         m = self._ack_msg
-        m.run_id, m.step, m.kind = self.run_id, k, 1
-        if self._ack_counts:
+        with self._ack_lock:
+            m.run_id, m.step, m.kind = run_id, max(step, 0), kind
             m.rejected_messages = self.rejected
-        set_stamp(m.header, self.t_k)
-        self._ack_publish(m)
+            m.phase = self.phase() if self.running else 0
+            m.note = note
+            self.fill_ack(m)
+            set_stamp(m.header, max(step, 0) * self.h)
+            self._ack_pub.publish(m)
+
+    def fill_ack(self, msg) -> None:
+        """Add node-specific figures to a heartbeat/ACK (the plant: lateness)."""
+
+    def _ack(self, step: int, note: str = "") -> None:
+        self._send_ack(self.P.ACK, self.run_id, step, note or self.end_note())
+
+    def end_note(self) -> str:
+        return ""
+
+    def _beat(self) -> None:
+        if self.running:               # HEARTBEAT.step: steps completed = the next one to do
+            self._send_ack(self.P.HEARTBEAT, self.run_id, self.completed + 1)
+        else:
+            self._send_ack(self.P.JOIN, 0, 0)
 
     def _end_run(self) -> None:
         if self.run_id is not None and self.run_id not in self._ended_runs:
             self._ended_runs.append(self.run_id)
             del self._ended_runs[:-16]
-        self.running, self.done = False, True
-        self.have, self._prev_have = {}, {}
-        for pend in self._pending.values():
-            for stale in [x for x in pend if x[0] == self.run_id]:
-                del pend[stale]
+        self.running = False
+        self.flow.reset(None)
         self.reset()
 
     def _on_status(self, msg) -> None:
         from dct_interfaces.msg import RunStatus
-        if msg.state in (RunStatus.STATE_RUNNING, RunStatus.STATE_DONE, RunStatus.STATE_FAILED):
-            self.run_participants[msg.run_id] = tuple(msg.participants)
-            if len(self.run_participants) > 16:
-                del self.run_participants[next(iter(self.run_participants))]
         if msg.run_id == self.run_id and self.running and msg.state in (
-                RunStatus.STATE_DONE, RunStatus.STATE_FAILED) and not (self.final and self.done):
+                RunStatus.STATE_DONE, RunStatus.STATE_FAILED):
             self._end_run()
-        elif msg.run_id == self.run_id and self.running:
-            self._maybe_compute()
-
-    def _join(self, now: float) -> None:
-        m = self._ack_msg
-        m.run_id = self.run_id if (self.run_id is not None and self.running) else 0
-        m.step = max(self.k, 0) if self.running else 0
-        m.kind = 0
-        self._last_join = now
-        self._ack_publish(m)
 
     def leave(self) -> None:
-        m = self._ack_msg
-        m.run_id, m.kind = self.run_id or 0, 2
         try:
-            self._ack_publish(m)
+            self._send_ack(self.P.LEAVE, self.run_id or 0, 0)
         except Exception:   # noqa: BLE001 - context already gone
             pass
 
@@ -585,52 +584,51 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
     def reset(self) -> None:
         """Back to the initial state (start and end of every run)."""
 
-    def begin_step(self, k: int) -> None:
-        """Called on tick k before the inputs are looked at."""
+    def begin_run(self) -> None:
+        """Called when a run starts, before any input is looked at (the plant publishes
+        PlantState(0) here)."""
 
-    def compute(self, k: int, inputs: dict) -> None:
+    def compute(self, k: int, inputs: dict) -> bool:
+        """Compute step k from ``inputs`` (topic -> (fixed fields, bytes)), publish the outputs,
+        set ``self.completed``; return True if this was the run's last step."""
         raise NotImplementedError
 
     # -- loop --------------------------------------------------------------------------------
     def _hot_ok(self) -> bool:
-        """May the next wait be on the hot set only? Only inside a run, while the next event is
-        a data input (not a tick we are waiting for)."""
+        """May the next wait be on the hot inputs only? Inside a run, while what is missing of
+        the current step is a hot input (not a cold one, nor the node's own ``ready``)."""
         if not self.running:
             return False
-        for pend in self._pending.values():
-            if pend:
-                return False                   # inputs of the next step wait for their tick
-        if not self.done:
-            have = self.have
-            for topic in self._cold_inputs:
-                if topic not in have:
-                    # a cold input is late: wait on everything if the hot ones are all here
-                    return not self.hot_inputs_complete()
-        return True
-
-    def hot_inputs_complete(self) -> bool:
-        """Are all inputs that wake the node there (so a missing cold one must be waited for)?"""
-        return all(t in self.have for t in self._required if t not in self._cold_inputs)
+        flow = self.flow
+        have, cold = flow.have, self._cold
+        missing = False
+        for t in flow.topics:
+            if t not in have:
+                if t in cold:
+                    return False
+                missing = True
+        return missing
 
     def spin(self) -> int:
         self._spinner = spinner = Spinner(self)
-        hot = list(self._hot) + ([self._tick_sub] if self.tick_starts_step else [])
+        hot = [s for s in self.subscriptions if getattr(s, "hot", False)]
         spinner.set_hot(hot)
         spin_once = spinner.spin_once
-        monotonic = time.monotonic
-        self._join(monotonic())
+        self._beat()
+        self._heartbeat.start()
         try:
             while True:
-                if self._hot_ok():
-                    if spin_once(HOT_TIMEOUT_S, True):
-                        continue
-                spin_once(JOIN_PERIOD_S)
-                now = monotonic()
-                if now - self._last_tick >= JOIN_PERIOD_S and now - self._last_join >= JOIN_PERIOD_S:
-                    self._join(now)
+                if self._hot_ok() and spin_once(HOT_TIMEOUT_S, True):
+                    continue
+                spin_once(IDLE_WAIT_S)
         finally:
+            self._heartbeat.stop()
             self.leave()
             spinner.destroy()
+
+
+def _same_fields(a, b) -> bool:
+    return a[0] == b[0]
 
 
 def run_main(cls, argv=None) -> None:

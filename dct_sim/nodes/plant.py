@@ -1,17 +1,48 @@
 """`plant` node: powertrain (15/14 DOF), synchroniser and sleeve (``dct_sim.physics.plant``).
 
-On tick k it publishes /dct/plant/state, PlantState(k) (its state at t_k); once it holds
-EngineOutput(k) and ActuatorOutput(k) it integrates [t_k, t_k+1] with the engine torque and the
-piston force held (the force linearised in the sleeve velocity with the published gradient)
-and acknowledges step k. At lockup it switches from 15 to 14 DOF (``dof_count``,
-``dof_names``). Parameters: ``config_file``, ``powertrain.*``, ``synchroniser.*``,
-``vehicle.*``, ``scenario.*``. The macro step is the tick's ``macro_step_s``; the plant's
-internal step is ``min(scenario.plant_max_sub_step_s, macro step)``, as in ``dct_sim.cosim``.
+When a run starts it publishes PlantState(0); once it holds EngineOutput(k) and ActuatorOutput(k)
+(and the recorder's PROGRESS is at most ``protocol.FLOW_WINDOW`` steps behind) it integrates
+[t_k, t_k+1] in its own internal sub-steps (the torque table and force table of the inputs,
+``docs/NODES.md``) and publishes PlantState(k+1), marked ``final`` when the run's end condition
+(``dct_sim.cosim.RunClock``, from the START tick) is met. At lockup it switches from 15 to 14 DOF.
+
+Real-time mode (START ``realtime``): PlantState(k) goes out at wall time t_0 + k H, never before;
+a step whose computation ends after that deadline is a late period (lateness = how much after),
+reported in every heartbeat and in the run status.
+
+Parameters: ``config_file``, ``powertrain.*``, ``synchroniser.*``, ``vehicle.*``, ``scenario.*``.
 """
 from __future__ import annotations
 
-from dct_sim.nodes.common import LockstepNode, run_main, set_stamp
+import time
+from array import array
+
+import numpy as np
+
+from dct_sim.nodes.common import LockstepNode, NumericalFailure, run_main
 from dct_sim.ros_params import NODE_SECTIONS
+
+
+def plant_state_fields(out, final: bool) -> tuple:
+    """PlantOutputs -> the fixed fields of PlantState (``wire`` order)."""
+    return (final, out.phase, out.cone_stuck, out.locked, len(out.dof_names),
+            out.sleeve_position_m, out.sleeve_velocity_m_s, out.sleeve_force_n,
+            out.cone_torque_nm, out.chamfer_torque_nm, out.sync_torque_nm, out.slip_speed_rad_s,
+            out.engine_speed_rad_s, out.engine_crank_angle_rad, out.vehicle_resistance_torque_nm,
+            out.lockup_impulse_nm, getattr(out, "step_peak_sync_torque_nm", abs(out.sync_torque_nm)),
+            getattr(out, "step_peak_sleeve_force_n", out.sleeve_force_n))
+
+
+_NO_EVENTS = np.zeros(0)
+_NO_KINDS = np.zeros(0, dtype=np.uint8)
+
+
+def plant_state_tail(out) -> tuple:
+    times = getattr(out, "event_times_s", ())
+    kinds = getattr(out, "event_kinds", ())
+    return (out.dof_names, out.angle_rad, out.speed_rad_s,
+            np.asarray(times, dtype=float) if len(times) else _NO_EVENTS,
+            np.asarray(kinds, dtype=np.uint8) if len(kinds) else _NO_KINDS)
 
 
 class PlantNode(LockstepNode):
@@ -19,78 +50,133 @@ class PlantNode(LockstepNode):
 
     def __init__(self):
         super().__init__("plant", NODE_SECTIONS["plant"])
-        self.tick_starts_step = True
-        from dct_interfaces.msg import ActuatorOutput, EngineOutput, PlantState
-        from dct_sim.physics.plant import Plant, PlantInputs
-        from dct_sim.topics import ACTUATOR_OUTPUT, ENGINE_OUTPUT, PLANT_STATE, qos_for
-        self._plant_cls, self._inputs = Plant, PlantInputs
+        from dct_interfaces.msg import ActuatorOutput, EngineOutput, LockstepAck, PlantState
+        from dct_sim import topics as T
+        from dct_sim.nodes.wire import codec
+        self._e_codec, self._a_codec = codec(EngineOutput), codec(ActuatorOutput)
+        e, a = self._e_codec.index, self._a_codec.index
+        self._e_torque = e("torque_nm")
+        self._e_table = (e("table_crank_angle_start_rad"), e("table_crank_angle_step_rad"))
+        self._a_force = (a("piston_force_n"), a("force_velocity_gradient_n_s_m"),
+                         a("sleeve_velocity_m_s"), a("force_table_step_s"))
         self._plants: dict[float, object] = {}
-        self._e_topic, self._a_topic = ENGINE_OUTPUT, ACTUATOR_OUTPUT
-        # EngineOutput(k) comes before ActuatorOutput(k) (the actuator waits for the TCU): it
-        # is taken when ActuatorOutput wakes the plant (no wake-up of its own)
-        self.add_input(ENGINE_OUTPUT, EngineOutput, hot=False)
-        self.add_input(ACTUATOR_OUTPUT, ActuatorOutput)
-        self._pub = self.create_publisher(PlantState, PLANT_STATE, qos_for(PLANT_STATE))
-        self._publish = self._pub.handle.publish
-        self._msg = PlantState()
-        self.add_output(self._publish, self._msg)
-        self._has_impulse = hasattr(self._msg, "lockup_impulse_nm")
-        self._names: dict[tuple, list] = {}
-        self.model = self._plant(self.config.scenario.macro_step_s)   # built now, not at tick 0
+        self._e_topic, self._a_topic = T.ENGINE_OUTPUT, T.ACTUATOR_OUTPUT
+        # EngineOutput(k) usually comes before ActuatorOutput(k) (the actuator waits for the
+        # TCU): it is taken when ActuatorOutput wakes the plant
+        self.add_input(T.ENGINE_OUTPUT, EngineOutput, hot=False)
+        self.add_input(T.ACTUATOR_OUTPUT, ActuatorOutput)
+        self.create_subscription(LockstepAck, T.LOCKSTEP_ACK, self._on_ack,
+                                 T.qos_for(T.LOCKSTEP_ACK))
+        self._send = self.add_output(PlantState, T.PLANT_STATE)
+        self._codec = codec(PlantState)
+        self.model = self._plant(self.config.scenario.macro_step_s)   # built now, not at start
         self.reset()
 
     def _plant(self, h: float):
-        """The plant for macro step h (cached): internal step min(plant_max_sub_step_s, h)."""
+        """The plant for exchange step h (cached): internal step min(plant_max_sub_step_s, h)."""
         plant = self._plants.get(h)
         if plant is None:
+            from dct_sim.physics.plant import Plant
             sub = min(self.config.scenario.plant_max_sub_step_s, h)
-            plant = self._plants[h] = self._plant_cls(self.config, max_sub_step_s=sub)
+            plant = self._plants[h] = Plant(self.config, max_sub_step_s=sub)
         return plant
 
     def reset(self) -> None:
         self.state = self.out = None
+        self.clock = None
+        self.recorder_progress = -1
+        self.lateness = array("d")
+        self.late_periods = 0
+        self._t0_wall = 0.0
 
-    def begin_step(self, k: int) -> None:
-        if self.state is None:
-            self.model = self._plant(self.h)
-            self.state, self.out = self.model.initial()
-        out, m = self.out, self._msg
-        m.run_id, m.step = self.run_id, k
-        set_stamp(m.header, self.t_k)
-        names = self._names.get(out.dof_names)
-        if names is None:
-            names = self._names[out.dof_names] = list(out.dof_names)
-        m.dof_count = len(names)
-        m.dof_names = names
-        m.angle_rad = out.angle_rad.tobytes()
-        m.speed_rad_s = out.speed_rad_s.tobytes()
-        m.sleeve_position_m = out.sleeve_position_m
-        m.sleeve_velocity_m_s = out.sleeve_velocity_m_s
-        m.sleeve_force_n = out.sleeve_force_n
-        m.phase = out.phase
-        m.cone_torque_nm = out.cone_torque_nm
-        m.chamfer_torque_nm = out.chamfer_torque_nm
-        m.sync_torque_nm = out.sync_torque_nm
-        m.slip_speed_rad_s = out.slip_speed_rad_s
-        m.cone_stuck = out.cone_stuck
-        m.locked = out.locked
-        m.engine_speed_rad_s = out.engine_speed_rad_s
-        m.engine_crank_angle_rad = out.engine_crank_angle_rad
-        m.vehicle_resistance_torque_nm = out.vehicle_resistance_torque_nm
-        if self._has_impulse:
-            m.lockup_impulse_nm = out.lockup_impulse_nm
-        self._publish(m)
+    def _on_ack(self, msg) -> None:
+        if msg.kind == self.P.PROGRESS and msg.participant == "recorder" and \
+                msg.run_id == self.run_id and self.running:
+            if msg.step > self.recorder_progress:
+                self.recorder_progress = msg.step
+                self._maybe_compute()
 
-    def compute(self, k: int, inputs: dict) -> None:
-        if self.final or not self.physics:
-            return                      # the run ends after this step: nothing to integrate
-        e, a = inputs[self._e_topic], inputs[self._a_topic]
-        u = self._inputs(e.torque_nm, a.piston_force_n, a.force_velocity_gradient_n_s_m,
-                         a.sleeve_velocity_m_s)
-        state, out = self.model.step(self.state, u, self.h)
-        # the state at t_k+1 is published on the next tick: never a non-finite one
-        self.check_outputs("plant state", out, (k + 1) * self.h, out.phase, u)
-        self.state, self.out = state, out
+    def ready(self) -> bool:
+        return "recorder" not in self.spec.roster or \
+            self.recorder_progress >= self.k - self.P.FLOW_WINDOW
+
+    def phase(self) -> int:
+        return self.out.phase if self.out is not None else 0
+
+    def begin_run(self) -> None:
+        from dct_sim.cosim import RunClock
+        spec = self.spec
+        self.model = self._plant(self.h)
+        self.clock = RunClock.from_times(self.h, spec.end_time_s, spec.end_after_lockup_s)
+        self.state, self.out = self.model.initial()
+        self._t0_wall = time.monotonic()
+        if self._publish(0, self.out):
+            self._ack(0)
+            self._end_run()
+
+    def _publish(self, step: int, out) -> bool:
+        final = self.clock.finished(step, out.locked)
+        self.completed = step
+        self._send(self._codec.encode(int(round(step * self.h * 1e9)), self.run_id, step,
+                                      plant_state_fields(out, final), plant_state_tail(out)))
+        return final
+
+    def _inputs(self, inputs: dict):
+        """EngineOutput(k) and ActuatorOutput(k) -> PlantInputs (tables decoded only if sent)."""
+        from dct_sim.physics.plant import PlantInputs
+        ef, edata = inputs[self._e_topic]
+        af, adata = inputs[self._a_topic]
+        f, g, v, dt_table = (af[i] for i in self._a_force)
+        extra = {}
+        if "engine_table_torque_nm" in PlantInputs._fields:
+            (e_table,) = self._e_codec.decode_tail(edata)
+            (f_table,) = self._a_codec.decode_tail(adata)
+            extra = dict(engine_table_crank_angle_start_rad=ef[self._e_table[0]],
+                         engine_table_crank_angle_step_rad=ef[self._e_table[1]],
+                         engine_table_torque_nm=tuple(e_table.tolist()),
+                         force_table_step_s=dt_table, force_table_n=tuple(f_table.tolist()))
+            for name, arr in (("engine table", e_table), ("force table", f_table)):
+                if len(arr) and not np.isfinite(arr).all():
+                    raise NumericalFailure(f"non-finite {name} entry in the inputs of step {self.k}")
+        return PlantInputs(ef[self._e_torque], f, g, v, **extra)
+
+    def compute(self, k: int, inputs: dict) -> bool:
+        if self.physics:
+            u = self._inputs(inputs)
+            state, out = self.model.step(self.state, u, self.h)
+            # the state at t_k+1 is published now: never a non-finite one
+            self.check_outputs("plant state", out, (k + 1) * self.h, out.phase, u)
+            self.state, self.out = state, out
+        if self.spec.realtime:
+            deadline = self._t0_wall + (k + 1) * self.h
+            late = time.monotonic() - deadline
+            if late > 0.0:
+                self.late_periods += 1
+                self.lateness.append(late)
+            else:
+                self.lateness.append(0.0)
+                time.sleep(-late)
+        return self._publish(k + 1, self.out)
+
+    def end_note(self) -> str:
+        c = self.clock
+        if c is None:
+            return ""
+        t = self.completed * self.h
+        if c.lockup_step is not None and self.completed < c.n_max:
+            return (f"{c.after_lockup:g} s after lockup (lockup at {c.lockup_step * self.h:.6g} s),"
+                    f" step {self.completed}, t = {t:.6g} s")
+        return f"end time reached: step {self.completed}, t = {t:.6g} s"
+
+    def fill_ack(self, msg) -> None:
+        lat = self.lateness
+        msg.late_periods = self.late_periods
+        if len(lat):
+            a = np.array(lat, dtype=float)         # a copy: the main thread appends
+            msg.lateness_p50_s, msg.lateness_p99_s = (float(x) for x in np.percentile(a, (50, 99)))
+            msg.lateness_max_s = float(a.max())
+        else:
+            msg.lateness_p50_s = msg.lateness_p99_s = msg.lateness_max_s = 0.0
 
 
 def main(argv=None) -> None:

@@ -10,16 +10,18 @@ Parameters (all optional):
 ``topics`` (string[])        topics to record; default /clock, the four lockstep data topics and
                              /dct/run/status. Types come from dct_sim.topics.
 ``lockstep`` (bool)          take part in the lockstep (default true): send LockstepAck JOIN
-                             (participant "recorder") every ``join_period_s`` until the first
-                             tick, and acknowledge tick k only once every expected topic's
-                             message stamped k is held, so that nothing is lost.
+                             (participant "recorder") every ``join_period_s`` while idle and
+                             HEARTBEAT inside a run, report PROGRESS p (every expected topic's
+                             message of every step <= p is held) so that the plant never runs
+                             more than ``protocol.FLOW_WINDOW`` steps ahead (nothing is lost),
+                             and ACK the final step once all of it is held.
 ``expected_topics`` (string[])  topics that must have their step-k message before the ack;
                              default: the lockstep data topics among ``topics``. ``['']`` = none.
 ``compression`` (string)     zstd (default), lz4 or none: MCAP chunk compression.
 ``chunk_size`` (int)         bytes of messages per chunk (default 1 MiB).
 ``max_chunk_age_s`` (double) a chunk is written at the latest this long after its first
                              message (default 1.0), which bounds what a crash can lose.
-``after_final`` (string)     ``exit`` (default): after acknowledging the tick with ``final`` set,
+``after_final`` (string)     ``exit`` (default): after acknowledging the final step,
                              keep recording until /dct/run/status reports the run DONE or FAILED
                              (or ``final_linger_s`` passes), close the bag and exit 0.
                              ``continue``: close the bag and start ``<bag_path>_2``, ``_3``, ...
@@ -35,6 +37,10 @@ Parameters (all optional):
 Log times in the bag are the messages' own stamps (simulated time: ``header.stamp``; /clock
 its value), as rosbag2 records with ``use_sim_time``; publish times are the DDS source
 timestamps (wall clock). The sequence field holds the publisher's sequence number.
+
+The recorder runs on the nodes' wait-set loop (no executor): it wakes on a message, waits
+``batch_s`` (1 ms) so that a step's messages come together, and takes everything waiting, raw,
+straight into the MCAP writer; a step costs it a few tens of microseconds.
 
 SIGINT/SIGTERM: the bag is finalized (summary, index, metadata.yaml) and the node exits 0 within
 about a second. After SIGKILL every completed chunk can still be read (dct_sim.bags.reader).
@@ -56,6 +62,7 @@ STATE_DONE = 2
 STATE_FAILED = 3
 KIND_JOIN, KIND_ACK, KIND_LEAVE = 0, 1, 2
 DRAIN_BATCH = 2000        # messages taken per drain pass before timers and ticks get a turn
+BATCH_S = 0.001           # after a wake-up, let the rest of the step's messages arrive
 
 
 def default_bag_path() -> str:
@@ -69,7 +76,7 @@ class Recorder:
                  expected_topics: list[str], compression: str = "zstd",
                  chunk_size: int = 1 << 20, max_chunk_age_s: float = 1.0,
                  after_final: str = "exit", final_linger_s: float = 1.0,
-                 join_period_s: float = 0.2, queue_depth: int = 2000):
+                 join_period_s: float = 0.2, queue_depth: int = 2000, batch_s: float = BATCH_S):
         from dct_interfaces.msg import LockstepAck
 
         self.node = node
@@ -91,6 +98,7 @@ class Recorder:
         self.after_final = after_final
         self.final_linger_s = final_linger_s
         self.join_period_s = join_period_s
+        self.batch_s = batch_s
         self.base_path = bag_path
         self.bag_index = 1
         self.writer = None
@@ -101,11 +109,10 @@ class Recorder:
         self.ack_pub = node.create_publisher(LockstepAck, T.LOCKSTEP_ACK, T.qos_for(T.LOCKSTEP_ACK))
         # raw subscriptions: bytes in, bytes out
         self.subs = []
-        listen = list(self.topics)
-        if lockstep and T.LOCKSTEP_TICK not in listen:
-            listen.append(T.LOCKSTEP_TICK)
-        if T.RUN_STATUS not in listen:
-            listen.append(T.RUN_STATUS)
+        # the tick and the status first: a drain takes a START before the run's data
+        listen = [T.LOCKSTEP_TICK] if lockstep else []
+        listen += [T.RUN_STATUS] + [t for t in self.topics if t not in (T.LOCKSTEP_TICK,
+                                                                          T.RUN_STATUS)]
         for topic in listen:
             cls = T.message_class(topic)
             spec = T.qos_spec(topic)
@@ -115,21 +122,30 @@ class Recorder:
                 cls, topic, self._make_callback(topic), qos, raw=True)
             self.subs.append((topic, cls, sub))
         # lockstep bookkeeping
+        from dct_sim.nodes import protocol
+        from dct_sim.nodes.wire import codec
+        from dct_interfaces.msg import PlantState
+        self.P = protocol
+        self._ps_codec = codec(PlantState)
+        self._ps_final = self._ps_codec.index("final")
+        self._ps_dofs = self._ps_codec.index("dof_count")
         self.run_id: int | None = None
-        self.have: dict[tuple[int, int], set[str]] = {}
-        self.pending: dict[tuple[int, int], tuple[bool, int]] = {}  # unacked tick -> (final, stamp)
-        self.acked = 0
-        self.last_acked_step = -1         # in self.run_id; steps are acknowledged in order
-        self.tick_step, self.tick_h = -1, 0.0    # the last tick of self.run_id
-        self.finished_runs: set[int] = set()   # their late ticks are ignored
-        self._last_tick = 0.0
+        self.run_expected: frozenset = self.expected
+        self.h = 0.0
+        self.have: dict[int, set[str]] = {}      # step -> topics held (current run)
+        self.progress = -1                        # every step <= progress is complete
+        self.sent_progress = -1
+        self.final_step: int | None = None
+        self.prestart: list = []                  # (topic, data, prefix) of a run not started
+        self.finished_runs: set[int] = set()   # their late messages are not counted
         self.final_acked_at: float | None = None
         self.final_run: int | None = None
         self.done = False           # finished (after_final=exit): main loop ends
         self.waiting = True
         self._finish_requested = False
-        self._last_join = 0.0
         self.received = 0
+        import threading
+        self._ack_lock = threading.Lock()
         self.log.info(f"recording {', '.join(self.topics)} to {self.writer.path} "
                       f"({compression}); lockstep {'on' if lockstep else 'off'}"
                       + (f", waiting for {', '.join(sorted(self.expected))} each step"
@@ -157,6 +173,32 @@ class Recorder:
             self._ingest(topic, data, info)
             self.drain()
         return callback
+
+    def spin(self, keep_going) -> None:
+        """The wait-set loop: wake on any message, let the step's others arrive (``batch_s``),
+        take everything, report progress, keep the bag's chunks moving."""
+        _rclpy, gc = _wait_set(self.node)
+        handles = [sub.handle for _, _, sub in self.subs]
+        srvs = list(self.node.services)
+        ws = _rclpy.WaitSet(len(handles), 1, 0, 0, len(srvs), 0, self.node.context.handle)
+        try:
+            while keep_going() and not self.done:
+                ws.clear_entities()
+                for h in handles:
+                    ws.add_subscription(h)
+                for srv in srvs:
+                    ws.add_service(srv.handle)
+                ws.add_guard_condition(gc.handle)
+                ws.wait(int(0.1e9))
+                if srvs and ws.get_ready_entities("service"):
+                    _serve(srvs)
+                if self.batch_s > 0:
+                    time.sleep(self.batch_s)
+                self.drain()
+                self.report_progress()
+                self.housekeeping()
+        finally:
+            gc.destroy()
 
     def drain(self) -> int:
         """Take every message waiting on any subscription (much faster than one per wakeup)."""
@@ -189,14 +231,13 @@ class Recorder:
             self.last_clock_ns = max(self.last_clock_ns, stamp)
         elif topic == T.LOCKSTEP_TICK:
             try:
-                tick = cdr.lockstep_tick(data)
+                tick = cdr.stamped_prefix(data)
             except cdr.CdrError as err:
                 self.log.warning(f"malformed tick ignored: {err}")
                 return
-            stamp = tick.stamp_ns
             if cid is not None:
-                self._write(cid, stamp, data, info)
-            self._on_tick(tick)
+                self._write(cid, tick.stamp_ns, data, info)
+            self._on_tick(data)
             return
         else:
             try:
@@ -208,43 +249,43 @@ class Recorder:
             self._on_status(data)
         if cid is not None:
             self._write(cid, stamp, data, info)
-        if prefix is not None and topic in self.expected and self._admissible(topic, data, prefix):
-            key = (prefix.run_id, prefix.step)
-            got = self.have.get(key)
-            if got is None:
-                got = self.have[key] = set()
-            got.add(topic)
-            if key in self.pending and got >= self.expected:
-                self._ack(key)
+        if prefix is not None and self.lockstep and topic in self.expected:
+            if prefix.run_id == self.run_id:
+                if topic in self.run_expected and self.final_run != self.run_id:
+                    self._count(topic, data, prefix)
+            elif prefix.run_id not in self.finished_runs and len(self.prestart) < 256:
+                self.prestart.append((topic, data, prefix))     # before its run's START
 
-    def _admissible(self, topic: str, data: bytes, prefix) -> bool:
-        """Would the nodes take this message as an input of its step? Only then does it count
-        towards the recorder's ACK, so that a foreign node's bad or out-of-step message (which
-        is recorded all the same) never stands in for the real one: the current or next step
-        of the current run (or step 0 of a new run), stamp t_k, valid values
-        (dct_sim.nodes.validation; decoded only here, in lockstep, a few messages a step)."""
-        if not self.lockstep:
-            return True
-        run, step = prefix.run_id, prefix.step
-        if run in self.finished_runs:
-            return False
-        if run == self.run_id:
-            if not 0 <= step - self.tick_step <= 1:
-                return False
-            h = self.tick_h
-        elif step == 0:
-            h = 0.0                       # a new run's first step: stamp 0 exactly
-        else:
-            return False
-        from dct_sim.nodes.validation import stamp_ns_problem, value_problem
-        if stamp_ns_problem(prefix.stamp_ns, step, h) is not None:
-            return False
-        from rclpy.serialization import deserialize_message
-        try:
-            msg = deserialize_message(data, T.message_class(topic))
-        except Exception:   # noqa: BLE001 - undecodable: not an input anyone would take
-            return False
-        return value_problem(topic, msg) is None
+    def _count(self, topic: str, data: bytes, prefix) -> None:
+        """Lockstep accounting: a message of the current run that the nodes would take as an
+        input of its step (stamp t_k; PlantState with 14 or 15 DOF) counts towards PROGRESS; a
+        foreign node's bad or out-of-step message is recorded all the same but never stands in
+        for the real one."""
+        step = prefix.step
+        if step <= self.progress or abs(prefix.stamp_ns - step * self.h * 1e9) > self.h * 0.5e9:
+            return
+        if topic == T.PLANT_STATE:
+            try:
+                fields = self._ps_codec.decode_fixed(data)
+            except ValueError:
+                return
+            if fields[self._ps_dofs] not in (14, 15):
+                return
+            if fields[self._ps_final]:
+                self.final_step = step if self.final_step is None else min(self.final_step, step)
+        got = self.have.get(step)
+        if got is None:
+            got = self.have[step] = set()
+        got.add(topic)
+        expected = self.run_expected
+        p = self.progress
+        while True:
+            nxt = self.have.get(p + 1)
+            if nxt is None or not nxt >= expected:
+                break
+            del self.have[p + 1]
+            p += 1
+        self.progress = p
 
     def _write(self, cid: int, stamp: int, data: bytes, info) -> None:
         if self.writer is None or self.writer.closed:
@@ -256,45 +297,45 @@ class Recorder:
         self.writer.write(cid, stamp, data, pub_ns or stamp, seq)
 
     # -- lockstep -----------------------------------------------------------------------------
-    def _on_tick(self, tick: cdr.TickFields) -> None:
-        if not self.lockstep or tick.run_id in self.finished_runs:
+    def _on_tick(self, data: bytes) -> None:
+        if not self.lockstep:
             return
-        if self.run_id is not None and tick.run_id != self.run_id:
+        from rclpy.serialization import deserialize_message
+        from dct_interfaces.msg import LockstepTick
+        try:
+            tick = deserialize_message(data, LockstepTick)
+        except Exception:   # noqa: BLE001 - a malformed tick is not ours
+            return
+        if tick.command != self.P.START or tick.run_id in self.finished_runs \
+                or tick.run_id == self.run_id:
+            return
+        if self.run_id is not None:
             if self.final_run == self.run_id or self.final_acked_at is not None:
                 self._finish_run()
                 if self.done:
                     return
-            # a new run: forget the old run's bookkeeping
-            self.have = {k: v for k, v in self.have.items() if k[0] == tick.run_id}
-            self.pending.clear()
-            self.last_acked_step = -1
-        self.run_id = tick.run_id
-        self.tick_step, self.tick_h = tick.step, tick.macro_step_s
+        self.run_id, self.h = tick.run_id, tick.macro_step_s
+        tcu_lockstep = "tcu" in tick.roster
+        self.run_expected = frozenset(t for t in self.P.inputs_of("recorder", tcu_lockstep)
+                                      if t in self.expected)
+        self.have, self.progress, self.sent_progress, self.final_step = {}, -1, -1, None
         self.waiting = False
-        self._last_tick = time.monotonic()
-        key = (tick.run_id, tick.step)
-        self.pending[key] = (tick.final, tick.stamp_ns)
-        # a tick repeated for a step already acknowledged (sim_clock re-sends the last step with
-        # ``final`` when the end is known only after it): its messages are held, ack again
-        if tick.step <= self.last_acked_step or self.have.get(key, set()) >= self.expected:
-            self._ack(key)
+        early, self.prestart = self.prestart, []
+        for topic, data, prefix in early:
+            if prefix.run_id == self.run_id and topic in self.run_expected:
+                self._count(topic, data, prefix)
 
-    def _ack(self, key: tuple[int, int]) -> None:
-        final, stamp = self.pending.pop(key, (False, 0))
-        self.have.pop(key, None)
-        msg = self._ack_cls()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
-        msg.run_id = key[0]
-        msg.step = key[1]
-        msg.participant = PARTICIPANT
-        msg.kind = KIND_ACK
-        msg.lockstep = True
-        self.ack_pub.publish(msg)
-        self.acked += 1
-        if key[0] == self.run_id:
-            self.last_acked_step = max(self.last_acked_step, key[1])
-        if final:
-            self.final_run = key[0]
+    def report_progress(self) -> None:
+        """After a drain: PROGRESS when it moved (flow control), the final ACK once the final
+        step is complete."""
+        if self.run_id is None or self.final_run == self.run_id:
+            return
+        if self.progress > self.sent_progress:
+            self.sent_progress = self.progress
+            self.send(self.P.PROGRESS, self.progress)
+        if self.final_step is not None and self.progress >= self.final_step:
+            self.send(self.P.ACK, self.final_step)
+            self.final_run = self.run_id
             self.final_acked_at = time.monotonic()
             self.writer.flush()
 
@@ -307,7 +348,7 @@ class Recorder:
                 and self.final_acked_at is not None:
             # record this status message first (the caller writes it), then finish
             self._finish_requested = True
-        elif st.state == STATE_FAILED and self.lockstep and st.run_id == self.run_id \
+        elif st.state in (STATE_DONE, STATE_FAILED) and self.lockstep and st.run_id == self.run_id \
                 and self.final_run != st.run_id and st.run_id not in self.finished_runs:
             # the run failed mid-way (a dead or failing participant): every completed step is
             # on file; keep recording for final_linger_s (sim_clock's own FAILED status comes
@@ -329,38 +370,58 @@ class Recorder:
         self.bag_index += 1
         self._open_bag(f"{self.base_path}_{self.bag_index}")
         self.have.clear()
-        self.pending.clear()
-        self.last_acked_step = -1
+        self.progress = self.sent_progress = -1
+        self.final_step = None
         self.run_id = None
         self.final_run = None
         self.waiting = True
         self.log.info(f"next run goes to {self.writer.path}")
 
-    def send(self, kind: int) -> None:
+    def send(self, kind: int, step: int = 0) -> None:
         msg = self._ack_cls()
-        msg.header.stamp = self.node.get_clock().now().to_msg()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(
+            int(round(max(step, 0) * self.h * 1e9)), 1_000_000_000)
         msg.run_id = self.run_id or 0
+        msg.step = max(step, 0)
         msg.participant = PARTICIPANT
         msg.kind = kind
         msg.lockstep = self.lockstep
-        self.ack_pub.publish(msg)
+        with self._ack_lock:
+            self.ack_pub.publish(msg)
+
+    def beat(self) -> None:
+        """Heartbeat thread: JOIN while waiting for a run, HEARTBEAT (steps held) inside one."""
+        if self.done:
+            return
+        if self.waiting or self.run_id is None:
+            self.send(KIND_JOIN)
+        else:
+            self.send(self.P.HEARTBEAT, self.progress + 1)
 
     def housekeeping(self) -> None:
-        """Called from the main loop between executor wakeups."""
+        """Called from the main loop after every drain."""
         now = time.monotonic()
-        # JOIN while waiting for a run, and as a heartbeat inside a run whenever no tick came
-        # for a JOIN period (sim_clock tells a dead participant from one waiting for inputs)
-        if (self.waiting or now - self._last_tick >= self.join_period_s) \
-                and now - self._last_join >= self.join_period_s and not self.done:
-            self._last_join = now
-            self.send(KIND_JOIN)
         if self.writer is not None and not self.writer.closed:
             self.writer.poll()
         if self.final_acked_at is not None and (
-                getattr(self, "_finish_requested", False)
-                or now - self.final_acked_at >= self.final_linger_s):
+                self._finish_requested or now - self.final_acked_at >= self.final_linger_s):
             self.drain()
             self._finish_run()
+
+
+def _serve(srvs) -> None:
+    for srv in srvs:
+        while True:
+            request, header = srv.handle.service_take_request(srv.srv_type.Request)
+            if header is None:
+                break
+            srv.send_response(srv.callback(request, srv.srv_type.Response()), header)
+
+
+def _wait_set(node):
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    from rclpy.signals import SignalHandlerGuardCondition
+    return _rclpy, SignalHandlerGuardCondition(node.context)
 
 
 def _string_list(value) -> list[str]:
@@ -369,7 +430,7 @@ def _string_list(value) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
     from dct_sim.cli import default_ros_environment
@@ -417,6 +478,8 @@ def main(argv: list[str] | None = None) -> int:
                 final_linger_s=p("final_linger_s", 1.0, "a number of seconds >= 0",
                                  lambda v: v >= 0),
                 join_period_s=p("join_period_s", 0.2, positive + " of seconds", lambda v: v > 0),
+                batch_s=p("batch_s", BATCH_S, "a number of seconds in [0, 0.1]",
+                          lambda v: 0 <= v <= 0.1),
                 queue_depth=p("queue_depth", 2000, "a positive integer", lambda v: v > 0))
             declared = ["bag_path", "topics", "lockstep", "expected_topics", *options]
             unknown = unknown_overrides(getattr(node, "_parameter_overrides", {}), declared)
@@ -425,18 +488,21 @@ def main(argv: list[str] | None = None) -> int:
                                   node._parameter_overrides[unknown[0]].value,
                                   "a declared parameter (see docs/RECORDING.md)")
             rec = Recorder(node, bag_path, topics, lockstep, expected, **options)
+            join_period = options["join_period_s"]
         except Exception as err:  # bad parameters, bag exists, unknown topic: one line
             from dct_sim.bags.writer import BagError
             if isinstance(err, (ValueError, BagError)):
                 print(f"recorder: error: {err}", file=sys.stderr)
                 return 2
             raise
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while stop["signal"] is None and not rec.done and rclpy.ok():
-            executor.spin_once(timeout_sec=0.05)
-            rec.drain()
-            rec.housekeeping()
+        from dct_sim.nodes.common import Heartbeat
+        heartbeat = Heartbeat(rec.beat, join_period)
+        rec.beat()
+        heartbeat.start()
+        try:
+            rec.spin(lambda: stop["signal"] is None and rclpy.ok())
+        finally:
+            heartbeat.stop()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -1,31 +1,28 @@
 """`sim_clock` node: the co-simulation master. One run per process; exits 0 when the run is
-done, 1 when it failed (missing or dead participant), 2 on a bad parameter, 3 when a
-participant reported a numerical failure, 130/143 when interrupted (SIGINT/SIGTERM).
+done, 1 when it failed (missing, dead, stopped or hung participant), 2 on a bad parameter, 3
+when a participant reported a numerical failure, 130/143 when interrupted (SIGINT/SIGTERM).
 
-1. WAITING: collects the participants' JOIN announcements (any start order) until every name
-   in ``participants`` has been seen, then waits ``settle_s`` more after the last newcomer
-   (DDS discovery between the participants themselves). After ``participant_timeout_s`` it
-   names the missing ones in a FAILED RunStatus and exits 1.
-2. RUNNING: for k = 0, 1, ...: publishes /clock (t_k = k h) and LockstepTick(k), waits for the
-   ACK of step k from every lockstep participant (those that joined with ``lockstep`` true)
-   and, when ``plant`` is one of them, for PlantState(k) (whose ``locked`` decides the end of
-   the run, with ``dct_sim.cosim.RunClock`` like the monolithic master), then starts k+1.
-   The tick of the last step carries ``final``; if the end is only known after step k (lockup
-   at k with ``end_after_lockup_s`` < h), tick k is sent again with ``final``.
-   A participant that has not acknowledged within ``ack_timeout_s`` fails the run: RunStatus
-   FAILED names it and the step, and says whether it was still sending heartbeats (JOIN); one
-   that the step waits for and that has sent neither an ACK nor a JOIN for
-   ``heartbeat_timeout_s`` (1 s) has died, and fails the run at once. A participant's own
-   FAILED RunStatus for the run (numerical failure, ``dct_sim.nodes.common``) ends it with
-   that reason. A PlantState that fails ``dct_sim.nodes.validation`` is ignored and counted.
-   ``realtime`` true: tick k is published at wall time t_start + k h; a step whose acks arrive
-   after the next tick's deadline is an overrun (RunStatus.overruns).
-3. DONE: RunStatus DONE with the reason; exit 0.
+The master is not a hop of a step (``dct_sim.nodes.protocol``):
+
+1. WAITING: collects the participants' JOINs (any start order) until every name in
+   ``participants`` has been seen and ``settle_s`` has passed since the last newcomer. The
+   roster of the run is the names that joined with ``lockstep`` true (a TCU that joined with
+   ``lockstep`` false runs free). After ``participant_timeout_s`` it names the missing ones.
+2. START: LockstepTick START (run id, roster, exchange step, end condition, real-time flag),
+   repeated every ``protocol.HEARTBEAT_PERIOD_S`` until every roster member has started.
+3. RUNNING: follows the heartbeats (each carries the last step its sender completed), publishes
+   /clock (the plant's last step) and RunStatus every ``status_period_s``. When no participant
+   has moved for ``resend_after_s`` it sends RESEND (everyone re-publishes its latest outputs: a
+   reader that matched after a message went out gets it now). A roster member silent for
+   ``heartbeat_timeout_s`` has died, was stopped or hangs outside Python: the run fails at once,
+   naming it. When nothing has moved for ``stall_timeout_s`` the run fails naming the
+   participant whose inputs are all there (``protocol.culprit``): it is alive but hangs. A
+   participant's own FAILED RunStatus (numerical failure) ends the run with its reason.
+4. DONE: when every roster member has acknowledged the final step (the plant marks it from the
+   end condition): RunStatus DONE with the plant's end reason; exit 0.
 
 RunStatus (transient local) is published on every state change and at least every
-``status_period_s`` while running; ``participants`` lists the names seen (WAITING) or the
-run's lockstep participants (RUNNING, DONE, FAILED) -- the actuator reads it to know whether
-to wait for a lockstep TCU.
+``status_period_s`` while running; ``participants`` lists the names seen (WAITING) or the roster.
 """
 from __future__ import annotations
 
@@ -33,14 +30,20 @@ import random
 import sys
 import time
 
-from dct_sim.nodes.common import ROLES, Spinner, Terminated, main_entry, set_stamp, use_sim_time
+from dct_sim.nodes.common import Spinner, Terminated, main_entry, set_stamp, use_sim_time
+from dct_sim.nodes import protocol as P
 from dct_sim.ros_params import NODE_SECTIONS, declare_config, node_parameter
 
-DEFAULT_PARTICIPANTS = list(ROLES)
-FIRST_STEP_TIMEOUT_S = 6.0    # step 0 may wait for discovery among fresh participants
-OWN_PARAMS = ("participants", "participant_timeout_s", "ack_timeout_s", "heartbeat_timeout_s",
-              "realtime", "run_id", "settle_s", "status_period_s")
+DEFAULT_PARTICIPANTS = list(P.ROLES)
+FIRST_STEP_TIMEOUT_S = 10.0   # the first steps may wait for discovery among fresh participants
+OWN_PARAMS = ("participants", "participant_timeout_s", "stall_timeout_s", "heartbeat_timeout_s",
+              "resend_after_s", "realtime", "run_id", "settle_s", "status_period_s")
 EXIT_NUMERICAL = 3            # a participant reported a numerical failure
+
+
+def exchange_step_of(scenario) -> float:
+    """The run's exchange step from the scenario (``exchange_step_s``, else ``macro_step_s``)."""
+    return getattr(scenario, "exchange_step_s", None) or scenario.macro_step_s
 
 
 def _node_base():
@@ -51,38 +54,40 @@ def _node_base():
 class SimClock(_node_base()):  # type: ignore[misc]
     def __init__(self):
         super().__init__("sim_clock")
-        from dct_interfaces.msg import LockstepAck, LockstepTick, PlantState, RunStatus
+        from dct_interfaces.msg import LockstepAck, LockstepTick, RunStatus
         from rosgraph_msgs.msg import Clock
         from dct_sim import topics
         p = self
         self.participants = node_parameter(
             p, "participants", list(DEFAULT_PARTICIPANTS), "a non-empty list of participant names",
             lambda v: len(v) > 0 and all(isinstance(x, str) and x for x in v),
-            "lockstep participants that must join before the run starts")
+            "participants that must join before the run starts")
         self.participant_timeout_s = node_parameter(
             p, "participant_timeout_s", 30.0, "a positive number of seconds", lambda v: v > 0,
             "how long to wait for every participant to join")
-        self.ack_timeout_s = node_parameter(
-            p, "ack_timeout_s", 2.0, "a positive number of seconds", lambda v: v > 0,
-            "a participant that does not acknowledge a step within this time fails the run")
+        self.stall_timeout_s = node_parameter(
+            p, "stall_timeout_s", 5.0, "a positive number of seconds", lambda v: v > 0,
+            "no participant completing a step for this long fails the run, naming the one "
+            "whose inputs are all there")
         self.heartbeat_timeout_s = node_parameter(
-            p, "heartbeat_timeout_s", 1.0, "a positive number of seconds", lambda v: v > 0,
-            "a participant that a step waits for and that has sent neither an acknowledgement "
-            "nor a heartbeat (JOIN) for this long has died: the run fails at once")
+            p, "heartbeat_timeout_s", 3.0, "a positive number of seconds", lambda v: v > 0,
+            "a participant silent (no heartbeat) this long has died, was stopped or hangs")
+        self.resend_after_s = node_parameter(
+            p, "resend_after_s", 0.5, "a positive number of seconds", lambda v: v > 0,
+            "no progress for this long: ask every participant to re-send its latest outputs")
         self.realtime = node_parameter(p, "realtime", False, "true or false",
-                                       description="pace the ticks at wall time")
+                                       description="pace the exchange steps at wall time (HIL)")
         run_id = node_parameter(p, "run_id", 0, "an integer 0..4294967295 (0: random)",
                                 lambda v: 0 <= v <= 0xFFFFFFFF)
-        self.settle_s = node_parameter(p, "settle_s", 0.5, "a number of seconds >= 0",
+        self.settle_s = node_parameter(p, "settle_s", 0.3, "a number of seconds >= 0",
                                        lambda v: v >= 0)
         self.status_period_s = node_parameter(p, "status_period_s", 0.5,
                                               "a positive number of seconds", lambda v: v > 0)
         self.config = declare_config(p, NODE_SECTIONS["sim_clock"], extra=OWN_PARAMS)
         use_sim_time(self)
         self.run_id = run_id or random.SystemRandom().randrange(1, 0xFFFFFFFF)
-        self.h = self.config.scenario.macro_step_s
+        self.h = exchange_step_of(self.config.scenario)
         self._RS = RunStatus
-        self._ack_pub_kind = LockstepAck
         self._clock_pub = self.create_publisher(Clock, topics.CLOCK, topics.qos_for(topics.CLOCK))
         self._tick_pub = self.create_publisher(LockstepTick, topics.LOCKSTEP_TICK,
                                                topics.qos_for(topics.LOCKSTEP_TICK))
@@ -90,81 +95,65 @@ class SimClock(_node_base()):  # type: ignore[misc]
                                                  topics.qos_for(topics.RUN_STATUS))
         self._ack_sub = self.create_subscription(LockstepAck, topics.LOCKSTEP_ACK, self._on_ack,
                                                  topics.qos_for(topics.LOCKSTEP_ACK))
-        self.create_subscription(PlantState, topics.PLANT_STATE, self._on_plant,
-                                 topics.qos_for(topics.PLANT_STATE))
         # a participant's own FAILED status (numerical failure, dct_sim.nodes.common)
         self.create_subscription(RunStatus, topics.RUN_STATUS, self._on_status,
                                  topics.qos_for(topics.RUN_STATUS))
-        from dct_sim.nodes import validation
-        self._value_problem, self._stamp_problem = validation.value_problem, \
-            validation.stamp_problem
-        self._reject_log = validation.RejectLog(self.get_logger().warning)
-        self.participant_failure: str | None = None
-        self._plant_topic = topics.PLANT_STATE
         self._clock_msg, self._tick_msg = Clock(), LockstepTick()
-        self._tick_msg.run_id, self._tick_msg.macro_step_s = self.run_id, self.h
         self._status = RunStatus()
-        self._clock_publish = self._clock_pub.handle.publish
-        self._tick_publish = self._tick_pub.handle.publish
+        self.participant_failure: str | None = None
         # participants
         self.seen: dict[str, bool] = {}          # name -> lockstep flag (latest JOIN)
         self.first_seen: dict[str, float] = {}
         self.last_heard: dict[str, float] = {}
-        self.lockstep: tuple[str, ...] = ()
+        self.roster: tuple[str, ...] = ()
+        self.free: tuple[str, ...] = ()          # joined with lockstep false (a free TCU)
         # run state
         self.state = RunStatus.STATE_WAITING
-        self.k = -1
-        self.final_sent = False
-        self.waiting: set[str] = set()
-        self.plant_wanted = False
-        self.locked = False
+        self.completed: dict[str, int] = {}
+        self.started: set[str] = set()
+        self.final_acked: set[str] = set()
+        self.last_move = 0.0
+        self.end_note = ""
         self.phase = 0
-        self.step_done = False
-        self.overruns = 0
-        self.reason = ""
+        self.late = (0, 0.0, 0.0, 0.0)           # plant: late periods, p50, p99, max
+        self.rejected_by: dict[str, int] = {}
         self.interrupted_code = 130
         self.t_run_start: float | None = None
-        self.rejected_here = 0                      # acks of other runs / future steps
-        self.rejected_by: dict[str, int] = {}       # participants' own counts (if reported)
-        self._ack_counts = hasattr(LockstepAck(), "rejected_messages")
 
     # -- callbacks -------------------------------------------------------------------------
     def _on_ack(self, msg) -> None:
-        name = msg.participant
-        if msg.kind == 1:
-            if msg.run_id == self.run_id:
-                self.last_heard[name] = time.monotonic()
-            if msg.run_id == self.run_id and msg.step == self.k and name in self.waiting:
-                self.waiting.discard(name)
-                if self._ack_counts:
-                    self.rejected_by[name] = msg.rejected_messages
-                if not self.waiting and not self.plant_wanted:
-                    self.step_done = True
-            elif msg.run_id != self.run_id or msg.step > self.k:
-                self.rejected_here += 1             # another run's, or a step not ticked yet
-            return
-        now = time.monotonic()
-        self.last_heard[name] = now
-        if msg.kind == 0:
+        name, now = msg.participant, time.monotonic()
+        kind = msg.kind
+        if kind == P.JOIN:
+            self.last_heard[name] = now
             if name not in self.first_seen:
                 self.first_seen[name] = now
             self.seen[name] = bool(msg.lockstep)
-        elif msg.kind == 2:
+            return
+        if kind == P.LEAVE:
             self.seen.pop(name, None)
             self.first_seen.pop(name, None)
-
-    def _on_plant(self, msg) -> None:
-        if msg.run_id == self.run_id and msg.step == self.k and self.plant_wanted:
-            why = self._value_problem(self._plant_topic, msg) or \
-                self._stamp_problem(msg, msg.step, self.h)
-            if why is not None:               # a foreign PlantState must not end the run
-                self.rejected_here += 1
-                self._reject_log.note(self._plant_topic, why)
-                return
-            self.plant_wanted = False
-            self.locked, self.phase = msg.locked, msg.phase
-            if not self.waiting:
-                self.step_done = True
+            return
+        if msg.run_id != self.run_id or name not in self.roster:
+            return
+        self.last_heard[name] = now
+        self.started.add(name)
+        step = int(msg.step)
+        if kind == P.ACK:
+            self.final_acked.add(name)
+            if name == "plant" and msg.note:
+                self.end_note = msg.note
+        if kind in (P.HEARTBEAT, P.ACK, P.PROGRESS):
+            if kind == P.HEARTBEAT:
+                step -= 1                    # a heartbeat carries the number of steps completed
+            if step > self.completed.get(name, -1):
+                self.completed[name] = step
+                self.last_move = now
+            self.rejected_by[name] = msg.rejected_messages
+        if name == "plant":
+            self.phase = msg.phase
+            self.late = (msg.late_periods, msg.lateness_p50_s, msg.lateness_p99_s,
+                         msg.lateness_max_s)
 
     def _on_status(self, msg) -> None:
         # our own statuses come back too; a FAILED one for this run while it is running is a
@@ -174,22 +163,40 @@ class SimClock(_node_base()):  # type: ignore[misc]
             self.participant_failure = msg.reason or "a participant reported a failure"
 
     # -- status ----------------------------------------------------------------------------
+    def plant_step(self) -> int:
+        return max(self.completed.get("plant", 0), 0)
+
     def publish_status(self, reason: str = "") -> None:
         m, RS = self._status, self._RS
         m.run_id = self.run_id
-        m.step = max(self.k, 0)
-        m.sim_time_s = max(self.k, 0) * self.h
+        m.step = self.plant_step()
+        m.sim_time_s = m.step * self.h
         set_stamp(m.header, m.sim_time_s)
         m.state = self.state
         m.reason = reason
-        m.participants = sorted(self.seen) if self.state == RS.STATE_WAITING else list(self.lockstep)
+        m.participants = sorted(self.seen) if self.state == RS.STATE_WAITING else list(self.roster)
         m.phase = self.phase
-        m.overruns = self.overruns
-        m.rejected_messages = self.rejected_here + sum(self.rejected_by.values())
+        m.late_periods, m.lateness_p50_s, m.lateness_p99_s, m.lateness_max_s = self.late
+        m.overruns = self.late[0]
+        m.rejected_messages = sum(self.rejected_by.values())
+        m.tcu = self.tcu_label()
         self._status_pub.publish(m)
 
+    def tcu_label(self) -> str:
+        if "tcu" in self.roster:
+            return "tcu (lockstep)"
+        if "tcu" in self.free:
+            return "tcu (free-running)"
+        return "none"
+
+    def publish_clock(self) -> None:
+        ns = int(round(self.plant_step() * self.h * 1e9))
+        c = self._clock_msg.clock
+        c.sec, c.nanosec = divmod(ns, 1_000_000_000)
+        self._clock_pub.publish(self._clock_msg)
+
     def _finish(self, state: int, reason: str) -> int:
-        self.state, self.reason = state, reason
+        self.state = state
         self.publish_status(reason)
         try:
             self._status_pub.wait_for_all_acked(
@@ -198,10 +205,11 @@ class SimClock(_node_base()):  # type: ignore[misc]
             pass
         stream = sys.stdout if state == self._RS.STATE_DONE else sys.stderr
         rate = ""
-        if self.t_run_start is not None and self.k >= 0:
+        k = self.plant_step()
+        if self.t_run_start is not None and k > 0:
             wall = time.monotonic() - self.t_run_start
-            rate = f" [{self.k + 1} steps in {wall:.3f} s wall, {(self.k + 1) / wall:.0f} steps/s" \
-                + (f", {self.overruns} overruns" if self.realtime else "") + "]"
+            rate = f" [{k + 1} steps in {wall:.3f} s wall, {(k + 1) / wall:.0f} steps/s" \
+                + (f", {self.late[0]} late periods" if self.realtime else "") + "]"
         print(f"sim_clock: run {self.run_id} {'done' if state == self._RS.STATE_DONE else 'FAILED'}"
               f": {reason}{rate}", file=stream, flush=True)
         if state == self._RS.STATE_DONE:
@@ -212,8 +220,7 @@ class SimClock(_node_base()):  # type: ignore[misc]
     def _wait_for_participants(self, spin_once) -> bool:
         wanted = list(dict.fromkeys(self.participants))
         t0 = time.monotonic()
-        last_status = -1.0
-        last_count = -1
+        last_status, last_count = -1.0, -1
         while True:
             now = time.monotonic()
             present = [n for n in wanted if n in self.seen]
@@ -222,141 +229,96 @@ class SimClock(_node_base()):  # type: ignore[misc]
                 self.publish_status()
             if len(present) == len(wanted):
                 newest = max(self.first_seen.get(n, t0) for n in wanted)
-                lockstep_n = sum(1 for n in wanted if self.seen[n])
-                # every lockstep participant's tick reader matched -- or, for participants that
-                # need no ticks (a foreign TCU driven by PlantState alone), a longer settle time
-                settled = now - newest >= self.settle_s
-                matched = self._tick_pub.get_subscription_count() >= lockstep_n
-                if settled and (matched or now - newest >= max(2.0, 4 * self.settle_s)):
-                    self.lockstep = tuple(n for n in wanted if self.seen[n])
+                roster = tuple(n for n in wanted if self.seen[n])
+                matched = self._tick_pub.get_subscription_count() >= len(roster)
+                if now - newest >= self.settle_s and (matched or now - newest >= 2.0):
+                    self.roster = roster
+                    self.free = tuple(n for n in wanted if not self.seen[n])
                     return True
             if now - t0 > self.participant_timeout_s:
-                missing = [n for n in wanted if n not in self.seen]
-                if not missing:
-                    missing = ["(tick subscriptions not matched)"]
-                self.k = -1
-                return self._fail_start(missing)
+                missing = [n for n in wanted if n not in self.seen] or \
+                    ["(tick subscriptions not matched)"]
+                self.reason = (f"participants missing after {self.participant_timeout_s:g} s: "
+                               + ", ".join(missing) + " (joined: "
+                               + (", ".join(sorted(self.seen)) or "none") + ")")
+                return False
             spin_once(0.05)
 
-    def _fail_start(self, missing) -> bool:
-        self.reason = (f"participants missing after {self.participant_timeout_s:g} s: "
-                       + ", ".join(missing) + " (joined: " + (", ".join(sorted(self.seen)) or
-                                                            "none") + ")")
-        return False
-
-    def _tick(self, k: int, final: bool, want_plant: bool = True) -> None:
-        t = k * self.h
-        ns = int(round(t * 1e9))
-        c = self._clock_msg.clock
-        c.sec, c.nanosec = divmod(ns, 1_000_000_000)
-        self._clock_publish(self._clock_msg)
+    def _send_tick(self, command: int) -> None:
+        sc = self.config.scenario
         m = self._tick_msg
-        m.step, m.final = k, final
-        m.header.stamp.sec, m.header.stamp.nanosec = c.sec, c.nanosec
-        self.k, self.final_sent, self.step_done = k, final, False
-        self._resent = self._resent_first = time.monotonic()
-        self.waiting = set(self.lockstep)
-        self.plant_wanted = self._plant_in and want_plant
-        self._tick_publish(m)
+        m.run_id, m.step, m.macro_step_s, m.final = self.run_id, self.plant_step(), self.h, False
+        m.end_time_s, m.end_after_lockup_s = sc.end_time_s, sc.end_after_lockup_s
+        m.command, m.realtime, m.roster = command, bool(self.realtime), list(self.roster)
+        set_stamp(m.header, m.step * self.h)
+        self._tick_pub.publish(m)
 
     def _run(self, spin_once) -> int:
-        from dct_sim.cosim import RunClock
         RS = self._RS
-        clock = RunClock(self.config, self.h)
-        self._plant_in = "plant" in self.lockstep
         self.state = RS.STATE_RUNNING
-        self.publish_status()
-        realtime, h, ack_timeout = self.realtime, self.h, self.ack_timeout_s
-        heartbeat_timeout = self.heartbeat_timeout_s
-        retick_s = min(0.5, ack_timeout / 3)
         monotonic = time.monotonic
-        t_start = self.t_run_start = monotonic()
-        last_status = t_start
-        self._tick(0, clock.finished(0, False))
-        t_tick = monotonic()
-        repeat_final = False
+        now = self.t_run_start = self.last_move = monotonic()
+        for name in self.roster:
+            self.last_heard[name] = now            # heard when it joined; silence counts from here
+        self.publish_status()
+        self._send_tick(P.START)
+        last_start = last_status = last_resend = now
+        roster = set(self.roster)
         while True:
-            if not self.step_done:
-                now = monotonic()
-                if self.participant_failure is not None:
-                    return self._finish(RS.STATE_FAILED, self.participant_failure)
-                if now - t_tick > (ack_timeout if self.k else max(ack_timeout, FIRST_STEP_TIMEOUT_S)):
-                    return self._dead(now)
-                if now - t_tick > heartbeat_timeout and self._silent(now):
-                    return self._dead(now)
-                if now - self._resent > retick_s:
-                    # stalled: a participant's reader may have matched a writer only after
-                    # the step's first messages went out (DDS discovery between participants
-                    # that started just now can take a few seconds); the tick again makes
-                    # every participant re-send its outputs of this step (duplicates are
-                    # ignored by step number)
-                    self._resent = now
-                    self._tick_publish(self._tick_msg)
-                if now - last_status >= self.status_period_s:
-                    last_status = now
-                    self.publish_status()
-                # hot: wake only for acks; PlantState(k) is taken with them (it was published
-                # before the plant's ack); wait on everything once every ack is in
-                spin_once(min(0.1, ack_timeout), bool(self.waiting))
-                continue
-            k = self.k
-            if repeat_final:
-                return self._finish(RS.STATE_DONE, self._end_reason(clock, k))
-            finished = clock.finished(k, self.locked)
-            if finished:
-                if self.final_sent:
-                    return self._finish(RS.STATE_DONE, self._end_reason(clock, k))
-                repeat_final = True            # tell the participants that k was the last
-                self._tick(k, True, want_plant=False)
-                t_tick = monotonic()
-                continue
-            if realtime:
-                deadline = t_start + (k + 1) * h
-                now = monotonic()
-                if now > deadline:
-                    self.overruns += 1
-                else:
-                    while now < deadline:
-                        spin_once(deadline - now)
-                        now = monotonic()
-            self._tick(k + 1, clock.finished(k + 1, False))
-            t_tick = monotonic()
-            if (k & 255) == 0:
-                now = t_tick
-                if now - last_status >= self.status_period_s:
-                    last_status = now
-                    self.publish_status()
+            spin_once(0.05)
+            now = monotonic()
+            if self.participant_failure is not None:
+                return self._finish(RS.STATE_FAILED, self.participant_failure)
+            if self.final_acked >= roster:
+                return self._finish(RS.STATE_DONE, self.end_note or "final step done")
+            if self.started < roster and now - last_start >= P.HEARTBEAT_PERIOD_S:
+                last_start = now
+                self._send_tick(P.START)
+            if now - last_status >= self.status_period_s:
+                last_status = now
+                self.publish_status()
+                self.publish_clock()
+            silent = [n for n in self.roster if n not in self.final_acked
+                      and now - self.last_heard.get(n, 0.0) > self.heartbeat_timeout_s]
+            if silent:
+                return self._dead(silent, now)
+            idle = now - self.last_move
+            if idle >= self.resend_after_s and now - last_resend >= self.resend_after_s:
+                last_resend = now
+                self._send_tick(P.RESEND)
+            limit = self.stall_timeout_s if self.completed.get("plant", -1) > 2 else \
+                max(self.stall_timeout_s, FIRST_STEP_TIMEOUT_S)
+            if idle >= limit:
+                return self._stalled(idle)
 
-    def _end_reason(self, clock, k: int) -> str:
-        t = k * self.h
-        if clock.lockup_step is not None and k < clock.n_max:
-            return (f"{self.config.scenario.end_after_lockup_s:g} s after lockup "
-                    f"(lockup at {clock.lockup_step * self.h:.6g} s), step {k}, t = {t:.6g} s")
-        return f"end time reached: step {k}, t = {t:.6g} s"
+    def _final_step(self) -> int | None:
+        return self.completed.get("plant") if "plant" in self.final_acked else None
 
-    def _silent(self, now: float) -> list[str]:
-        """Waited-for participants heard from (ACK or JOIN) longer ago than heartbeat_timeout_s."""
-        return [n for n in self.waiting
-                if now - self.last_heard.get(n, 0.0) > self.heartbeat_timeout_s]
-
-    def _dead(self, now: float) -> int:
-        missing = sorted(self.waiting)
-        silent = self._silent(now)
+    def _dead(self, silent: list[str], now: float) -> int:
         parts = []
-        for name in missing:
+        for name in silent:
             quiet = now - self.last_heard.get(name, 0.0)
-            if name in silent:
-                parts.append(f"{name} (no acknowledgement or heartbeat for {min(quiet, 1e6):.1f} s:"
-                             " it died or hangs)")
-            else:
-                parts.append(f"{name} (alive, waiting for its inputs)")
-        if self.plant_wanted and "plant" not in missing:
-            parts.append("PlantState of this step not received")
-        waited = now - self._resent_first if getattr(self, "_resent_first", None) else 0.0
-        self.reason = (f"step {self.k} (t = {self.k * self.h:.6g} s) not acknowledged "
-                       + (f"within {self.ack_timeout_s:g} s " if not silent else
-                          f"after {waited:.1f} s ") + "by " + "; ".join(parts))
-        return self._finish(self._RS.STATE_FAILED, self.reason)
+            step = self.completed.get(name, -1) + 1
+            parts.append(f"{name} (no heartbeat for {min(quiet, 1e6):.1f} s at step {step}: it "
+                         "died, was stopped or hangs)")
+        reason = (f"run stalled at step {self.plant_step()} (t = {self.plant_step() * self.h:.6g} s)"
+                  ": " + "; ".join(parts))
+        return self._finish(self._RS.STATE_FAILED, reason)
+
+    def _stalled(self, idle: float) -> int:
+        who = P.culprit(self.roster, self.completed, self._final_step(), "tcu" in self.roster)
+        k = self.plant_step()
+        if who is not None:
+            name, step = who
+            reason = (f"run stalled at step {k} (t = {k * self.h:.6g} s): {name} made no "
+                      f"progress for {idle:.1f} s on step {step} although its inputs are "
+                      "published (it sends heartbeats: alive, but it hangs)")
+        else:
+            waits = ", ".join(f"{n} at {self.completed.get(n, -1)}" for n in self.roster)
+            reason = (f"run stalled at step {k} (t = {k * self.h:.6g} s): no progress for "
+                      f"{idle:.1f} s and every participant waits for another (messages lost "
+                      f"even after re-sending; last steps: {waits})")
+        return self._finish(self._RS.STATE_FAILED, reason)
 
     def spin(self) -> int:
         spinner = Spinner(self)
@@ -368,10 +330,12 @@ class SimClock(_node_base()):  # type: ignore[misc]
         except (KeyboardInterrupt, Terminated) as err:
             sig = "SIGTERM" if isinstance(err, Terminated) else "SIGINT"
             self.interrupted_code = 143 if sig == "SIGTERM" else 130
-            self.state = self._RS.STATE_FAILED
             try:
+                if self.state == self._RS.STATE_RUNNING:
+                    self._send_tick(P.STOP)
+                self.state = self._RS.STATE_FAILED
                 self._finish(self._RS.STATE_FAILED,
-                             f"sim_clock interrupted ({sig}) at step {max(self.k, 0)}")
+                             f"sim_clock interrupted ({sig}) at step {self.plant_step()}")
             except Exception:   # noqa: BLE001
                 pass
             return self.interrupted_code

@@ -1,0 +1,176 @@
+"""How an exchange step flows: the data-driven lockstep, in one place (no ROS in here).
+
+Exchange step k covers [t_k, t_k+1], t_k = k H (H: ``scenario.exchange_step_s``, carried in the
+START tick). Every participant computes step k as soon as it holds every input stamped
+(run, k), and publishes its outputs stamped (run, k); nothing else is on the critical path:
+
+    plant    PlantState(k) ---------> engine   -> EngineOutput(k)   --> plant
+                           ---------> tcu      -> ActuatorCommand(k) -> actuator
+                           ---------> actuator -> ActuatorOutput(k) --> plant
+                           (all four) -> recorder -> PROGRESS(k) (every few steps) -> plant
+    plant, holding EngineOutput(k), ActuatorOutput(k) and PROGRESS >= k - FLOW_WINDOW,
+    integrates [t_k, t_k+1] and publishes PlantState(k+1).
+
+* The plant publishes PlantState(0) when the run starts. ``PlantState(k).final`` (the run's end
+  condition, ``dct_sim.cosim.RunClock``, from the START tick) marks the last step: the others
+  compute step k as usual, acknowledge it (LockstepAck ACK, step k) and the run is over.
+* Flow control: the recorder reports PROGRESS p = every step <= p is held completely; the plant
+  never runs more than :data:`FLOW_WINDOW` steps ahead of it, so no publisher's history (depth
+  100) ever drops a message the recorder has not taken. Lossless by construction.
+* The master (``sim_clock``) is not a hop of a step: it fixes the roster, sends START (repeated
+  until every participant has started), follows the heartbeats, publishes /clock and the run
+  status, asks for a RESEND when nothing moves (a message published before its reader matched),
+  names a stalled participant (:func:`culprit`) and ends the run when every participant has
+  acknowledged the final step.
+* Heartbeats: every participant sends LockstepAck HEARTBEAT (JOIN while idle) every
+  :data:`HEARTBEAT_PERIOD_S` from a thread of its own, also while it computes; its ``step`` is
+  the number of steps it has completed (the step it works on next). ACK's ``step`` is the final
+  step; PROGRESS's the last step up to which the recorder holds everything.
+* Determinism: every computation uses only inputs stamped (run, k); the monolithic master
+  (``dct_sim.cosim.simulate``) calls the same functions in the same order, so the two agree bit for
+  bit. A free-running TCU (not in the roster) breaks this on purpose: the actuator then applies
+  the latest command it holds and says which in ActuatorOutput.command_*.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+PLANT_STATE = "/dct/plant/state"
+ENGINE_OUTPUT = "/dct/engine/output"
+ACTUATOR_OUTPUT = "/dct/actuator/output"
+TCU_COMMAND = "/dct/tcu/command"
+
+ROLES = ("engine", "actuator", "plant", "tcu", "recorder")
+DATA_TOPICS = (PLANT_STATE, ENGINE_OUTPUT, ACTUATOR_OUTPUT, TCU_COMMAND)
+PRODUCER = {PLANT_STATE: "plant", ENGINE_OUTPUT: "engine", ACTUATOR_OUTPUT: "actuator",
+            TCU_COMMAND: "tcu"}
+
+FLOW_WINDOW = 48            # steps the plant may run ahead of the recorder's PROGRESS
+PROGRESS_EVERY = 8          # the recorder reports PROGRESS at least every this many steps
+PENDING_LIMIT = FLOW_WINDOW + 8   # early inputs kept per topic
+HEARTBEAT_PERIOD_S = 0.2
+
+# LockstepAck kinds
+JOIN, ACK, LEAVE, HEARTBEAT, PROGRESS = 0, 1, 2, 3, 4
+# LockstepTick commands
+START, RESEND, STOP = 0, 1, 2
+
+
+class RunSpec(NamedTuple):
+    """What the START tick fixes for a run."""
+    run_id: int
+    exchange_step_s: float
+    end_time_s: float
+    end_after_lockup_s: float
+    roster: tuple[str, ...]
+    realtime: bool
+
+
+def inputs_of(role: str, tcu_lockstep: bool = True) -> tuple[str, ...]:
+    """Topics a participant needs stamped (run, k) to compute its step k."""
+    if role == "plant":
+        return (ENGINE_OUTPUT, ACTUATOR_OUTPUT)
+    if role == "actuator":
+        return (PLANT_STATE, TCU_COMMAND) if tcu_lockstep else (PLANT_STATE,)
+    if role in ("engine", "tcu"):
+        return (PLANT_STATE,)
+    if role == "recorder":
+        return DATA_TOPICS if tcu_lockstep else (PLANT_STATE, ENGINE_OUTPUT, ACTUATOR_OUTPUT)
+    return (PLANT_STATE,)                    # a foreign lockstep participant: a controller
+
+
+def end_step(exchange_step_s: float, end_time_s: float) -> int:
+    """Last step index by the end time (``dct_sim.cosim.RunClock.n_max``)."""
+    import math
+    return int(math.floor(end_time_s / exchange_step_s + 1e-9))
+
+
+class StepInputs:
+    """A participant's inputs by step: the ones of the current step k, early ones of later
+    steps (at most :data:`PENDING_LIMIT` per topic) and the verdict on each offered message."""
+
+    def __init__(self, topics: tuple[str, ...]):
+        self.topics = tuple(topics)
+        self.k = 0
+        self.run_id: int | None = None
+        self.have: dict[str, object] = {}
+        self.early: dict[int, dict[str, object]] = {}
+        self.previous: dict[str, object] = {}
+
+    def reset(self, run_id: int | None, topics: tuple[str, ...] | None = None) -> None:
+        self.run_id, self.k = run_id, 0
+        if topics is not None:
+            self.topics = tuple(topics)
+        self.have, self.previous = {}, {}
+        self.early = {}
+
+    def offer(self, topic: str, step: int, payload, same) -> str | None:
+        """Hold ``payload`` (input ``topic`` of ``step`` in the current run). None if taken or
+        a repeat of a held one (``same(a, b)``); else why it is refused."""
+        k = self.k
+        if step == k:
+            held = self.have.get(topic)
+            if held is not None:
+                return None if same(held, payload) else f"a second, different message for step {step}"
+            self.have[topic] = payload
+            return None
+        if k < step <= k + PENDING_LIMIT:
+            slot = self.early.setdefault(step, {})
+            held = slot.get(topic)
+            if held is not None:
+                return None if same(held, payload) else f"a second, different message for step {step}"
+            slot[topic] = payload
+            return None
+        if step == k - 1 and topic in self.previous and same(self.previous[topic], payload):
+            return None                                    # a re-sent copy (RESEND)
+        where = "in the past" if step < k else "too far in the future"
+        return f"step {step} {where} (current step {k} of run {self.run_id})"
+
+    def complete(self) -> bool:
+        have = self.have
+        for t in self.topics:
+            if t not in have:
+                return False
+        return True
+
+    def advance(self) -> None:
+        """Step k is done: k + 1 becomes current, with what arrived early for it."""
+        self.previous, self.k = self.have, self.k + 1
+        self.have = self.early.pop(self.k, {})
+
+
+def culprit(roster: tuple[str, ...], completed: dict[str, int], final_step: int | None,
+            tcu_lockstep: bool) -> tuple[str, int] | None:
+    """Who holds a stalled run up: the participant whose inputs for its next step are all
+    published but which has not completed it. (name, its next step) or None if every
+    participant waits for another (a lost message: RESEND helps).
+
+    ``completed[name]``: the last step name has completed (-1: none; the plant: the last
+    PlantState it published)."""
+    def done(name: str, step: int) -> bool:
+        return completed.get(name, -1) >= step
+
+    for name in roster:
+        c = completed.get(name, -1)
+        if final_step is not None and c >= final_step:
+            continue                            # finished its part of the run
+        if name == "plant":
+            if c < 0:
+                return name, 0                  # PlantState(0) needs nothing
+            ready = done("engine", c) and done("actuator", c) and \
+                ("recorder" not in roster or done("recorder", c - FLOW_WINDOW))
+            nxt = c + 1
+        elif name == "recorder":
+            nxt = c + 1
+            ready = all(done(PRODUCER[t], nxt) for t in inputs_of("recorder", tcu_lockstep)
+                        if PRODUCER[t] in roster)
+        elif name == "actuator":
+            nxt = c + 1
+            ready = done("plant", nxt) and (not tcu_lockstep or "tcu" not in roster
+                                            or done("tcu", nxt))
+        else:
+            nxt = c + 1
+            ready = done("plant", nxt)
+        if ready:
+            return name, nxt
+    return None
