@@ -46,9 +46,10 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def default_ros_environment(env: dict | None = None) -> dict:
-    """DDS stays on this machine unless the user chose otherwise."""
+    """DDS stays on this machine unless the user chose otherwise (``rosenv.apply_dds_defaults``)."""
+    from dct_sim.rosenv import apply_dds_defaults
     env = os.environ if env is None else env
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    apply_dds_defaults(env)
     return env
 
 

@@ -41,19 +41,27 @@ def ament_prefix(prefix: str | os.PathLike | None = None) -> str | None:
     return str(p) if (p / "share" / "ament_index" / "resource_index").is_dir() else None
 
 
+#: The user's own DDS transport settings: any of these set, the project sets no transport.
+TRANSPORT_VARS_PREFIXES = ("FASTDDS_", "FASTRTPS_", "RMW_FASTRTPS_")
+SHM_TRANSPORT = ("FASTDDS_BUILTIN_TRANSPORTS", "SHM")
+
+
 def ros_child_env(base: Mapping[str, str] | None = None,
                   domain_id: int | None = None) -> dict[str, str]:
     """A copy of ``base`` (default ``os.environ``) fit for a ROS child process of dct_sim.
 
     * ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is set to ``LOCALHOST`` unless already set (non-empty);
+    * with discovery on this machine, Fast DDS uses its shared-memory transport only
+      (``FASTDDS_BUILTIN_TRANSPORTS=SHM``: about 1.3x cheaper per message than UDP on loopback;
+      nodes with the default transports still talk to these), unless the user set any
+      ``FASTDDS_*``, ``FASTRTPS_*`` or ``RMW_FASTRTPS_*`` variable -- theirs win;
     * ``AMENT_PREFIX_PATH`` gets ``sys.prefix`` in front, when that prefix has an ament index and
       is not listed yet (the venv of a ``./setup.sh`` install; a colcon install is already listed
       by its ``setup.bash``);
     * ``ROS_DOMAIN_ID`` is set when ``domain_id`` is given.
     """
     env = dict(os.environ if base is None else base)
-    if not env.get(DISCOVERY_RANGE_VAR):
-        env[DISCOVERY_RANGE_VAR] = DEFAULT_DISCOVERY_RANGE
+    apply_dds_defaults(env)
     own = ament_prefix()
     if own is not None:
         paths = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
@@ -63,6 +71,17 @@ def ros_child_env(base: Mapping[str, str] | None = None,
         check_domain_id(domain_id)
         env["ROS_DOMAIN_ID"] = str(int(domain_id))
     return env
+
+
+def apply_dds_defaults(env) -> None:
+    """The project's DDS defaults, in place (a child's environment, or a node's own
+    ``os.environ`` before ``rclpy.init``): localhost discovery and, on this machine only, the
+    shared-memory transport -- each unless the user chose otherwise."""
+    if not env.get(DISCOVERY_RANGE_VAR):
+        env[DISCOVERY_RANGE_VAR] = DEFAULT_DISCOVERY_RANGE
+    if env[DISCOVERY_RANGE_VAR] == "LOCALHOST" and not env.get("ROS_STATIC_PEERS") and not any(
+            k.startswith(TRANSPORT_VARS_PREFIXES) for k in env):
+        env[SHM_TRANSPORT[0]] = SHM_TRANSPORT[1]
 
 
 def _same_path(a: str, b: str) -> bool:

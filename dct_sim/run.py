@@ -27,10 +27,13 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-from dct_sim.cli import UserError
+_T_IMPORT = time.monotonic()
+
+from dct_sim.cli import UserError  # noqa: E402
 
 PARTICIPANTS = ("engine", "actuator", "plant", "tcu", "recorder")
 STOP_GRACE_S = 2.0
+MASTER_SILENCE_S = 4.0          # sim_clock publishes its status every 0.5 s
 PHASES = ("neutral", "detent", "free_fly_ring", "blocking", "unblocking", "free_fly_hub",
           "indexing", "locked")
 
@@ -49,10 +52,30 @@ def add_arguments(parser) -> None:
     parser.add_argument("--summary-json", default=None, metavar="FILE",
                         help="write the engagement summary here (format of dct-sim reference)")
     parser.add_argument("--realtime", action="store_true",
-                        help="pace the simulated clock at wall time (HIL); overruns are counted")
-    parser.add_argument("--macro-step", type=float, default=None, metavar="S",
-                        help="coupling step in s (default: the scenario's macro_step_s)")
+                        help="HIL: pace the exchange steps at wall time; late periods and their "
+                             "lateness (p50/p99/max) go into the summary")
+    parser.add_argument("--sched-fifo", type=int, nargs="?", const=50, default=None,
+                        metavar="PRIO",
+                        help="run every node under SCHED_FIFO at this priority (default 50; needs "
+                             "root or CAP_SYS_NICE); with --realtime it keeps the periods on time")
+    parser.add_argument("--exchange-step", "--macro-step", dest="macro_step", type=float,
+                        default=None, metavar="S",
+                        help="exchange (coupling) step between the nodes in s (default: the "
+                             "scenario's)")
+    parser.add_argument("--tcu", choices=("ours", "free", "external"), default="ours",
+                        help="ours: our tcu node in the lockstep (default); free: our tcu "
+                             "free-running at --tcu-rate on the wall clock; external: start no TCU "
+                             "and wait for yours to join (lockstep or free-running, "
+                             "docs/TCU_CONTRACT.md)")
+    parser.add_argument("--tcu-rate", type=float, default=1000.0, metavar="HZ",
+                        help="command rate of the free-running TCU (default 1000)")
+    parser.add_argument("--join-timeout", type=float, default=30.0, metavar="S",
+                        help="how long to wait for every participant to join (default 30 s; "
+                             "with --tcu external, for your TCU)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    parser.add_argument("--verbose", action="store_true",
+                        help="print where the seconds of the command went (start-up, discovery, "
+                             "run, bag close, summary)")
 
 
 class _Interrupted(Exception):
@@ -68,8 +91,8 @@ def _on_signal(signum, frame):
 class NodeSet:
     """The child processes of one run, each in its own process group."""
 
-    def __init__(self, env: dict, log_dir: Path):
-        self.env, self.log_dir = env, log_dir
+    def __init__(self, env: dict, log_dir: Path, preexec=None):
+        self.env, self.log_dir, self.preexec = env, log_dir, preexec
         self.children: dict[str, subprocess.Popen] = {}
         self.logs: dict[str, Path] = {}
 
@@ -78,7 +101,7 @@ class NodeSet:
         with open(log, "wb") as fh:
             self.children[name] = subprocess.Popen(
                 argv, env=self.env, stdin=subprocess.DEVNULL, stdout=fh, stderr=subprocess.STDOUT,
-                start_new_session=True)
+                start_new_session=True, preexec_fn=self.preexec)
         self.logs[name] = log
 
     def poll(self) -> dict[str, int]:
@@ -139,6 +162,7 @@ class StatusWatcher:
         self.final = None                  # the last DONE/FAILED status (it has the reason)
         self.first_running: tuple[float, int] | None = None
         self.end_wall: float | None = None
+        self.heard = time.monotonic()
         self.RS = RunStatus
         self.node.create_subscription(RunStatus, topics.RUN_STATUS, self._on_status,
                                       topics.qos_for(topics.RUN_STATUS))
@@ -146,6 +170,7 @@ class StatusWatcher:
     def _on_status(self, msg) -> None:
         self.last = msg
         now = time.monotonic()
+        self.heard = now
         if msg.state == self.RS.STATE_RUNNING and self.first_running is None:
             self.first_running = (now, msg.step)
         if msg.state in (self.RS.STATE_DONE, self.RS.STATE_FAILED):
@@ -155,6 +180,12 @@ class StatusWatcher:
 
     def spin(self, timeout_s: float) -> None:
         self.executor.spin_once(timeout_sec=timeout_s)
+
+    def master_silent(self, now: float, limit_s: float = MASTER_SILENCE_S) -> float | None:
+        """Seconds since sim_clock's last status, if more than ``limit_s`` (it publishes one
+        every 0.5 s while waiting and running), else None."""
+        quiet = now - self.heard
+        return quiet if quiet > limit_s and self.final is None else None
 
     def close(self) -> None:
         import rclpy
@@ -192,22 +223,68 @@ def _progress(watcher: StatusWatcher, n_max: int, h: float) -> str | None:
             f"  {rate}  phase {phase}{extra}")
 
 
+class Timeline:
+    """Where the seconds of the command go (``--verbose``)."""
+
+    def __init__(self, t0: float):
+        self.t0 = self.last = t0
+        self.parts: list[tuple[str, float]] = []
+
+    def mark(self, what: str) -> None:
+        now = time.monotonic()
+        self.parts.append((what, now - self.last))
+        self.last = now
+
+    def lines(self) -> list[str]:
+        total = self.last - self.t0
+        return [f"  {what:<44s} {dt:6.2f} s" for what, dt in self.parts] + \
+            [f"  {'total (after the interpreter and imports)':<44s} {total:6.2f} s"]
+
+
+def _preexec_fifo(priority: int):
+    def apply():
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    return apply
+
+
 def run(args) -> int:
     from dct_sim import rosenv
     from dct_sim.config import load_config
+    from dct_sim.nodes.sim_clock import exchange_step_of
+    timeline = Timeline(_T_IMPORT)
+    timeline.mark("imports (dct_sim, rclpy not yet)")
     config_path = Path(args.config).resolve() if args.config else None
     config = load_config(config_path)               # refuse a bad config before anything runs
     sc = config.scenario
     engine = args.engine or sc.engine_model
-    h = args.macro_step if args.macro_step is not None else sc.macro_step_s
+    h = args.macro_step if args.macro_step is not None else exchange_step_of(sc)
     if not (0 < h <= 1e-2):
-        raise UserError(f"--macro-step {h}: expected a step in (0, 0.01] s")
+        raise UserError(f"--exchange-step {h}: expected a step in (0, 0.01] s")
     if h > sc.end_time_s:
-        raise UserError(f"--macro-step {h}: expected at most end_time_s ({sc.end_time_s} s)")
+        raise UserError(f"--exchange-step {h}: expected at most end_time_s ({sc.end_time_s} s)")
+    if not (0 < args.tcu_rate <= 1e5):
+        raise UserError(f"--tcu-rate {args.tcu_rate}: expected a rate in (0, 100000] Hz")
+    if not (args.join_timeout > 0):
+        raise UserError(f"--join-timeout {args.join_timeout}: expected a positive number of s")
+    if args.sched_fifo is not None:
+        lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
+        if not lo <= args.sched_fifo <= hi:
+            raise UserError(f"--sched-fifo {args.sched_fifo}: expected a priority in {lo}..{hi}")
+        try:                                        # permitted? try on ourselves, then undo
+            old_policy = os.sched_getscheduler(0)
+            old_param = os.sched_getparam(0)
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.sched_fifo))
+            os.sched_setscheduler(0, old_policy, old_param)
+        except PermissionError:
+            raise UserError("--sched-fifo: not permitted (needs root, CAP_SYS_NICE or an rtprio "
+                            "limit in /etc/security/limits.conf); run without it") from None
     out = Path(args.out) if args.out else \
         Path("bags") / f"{datetime.now().strftime('%Y%m%d-%H%M%S')}-{engine}"
     replace = check_output_path(out, getattr(args, "force", False))   # before any node starts
     summary_path = Path(args.summary_json) if args.summary_json else None
+    if summary_path is not None:
+        check_summary_path(summary_path)
+    timeline.mark("configuration and output checks")
 
     domain_id = None
     if os.environ.get("ROS_DOMAIN_ID", "").strip():
@@ -219,7 +296,9 @@ def run(args) -> int:
         env = rosenv.ros_child_env(domain_id=domain_id)
         print(f"dct-sim run: ROS_DOMAIN_ID={domain_id} (private to this run; set ROS_DOMAIN_ID "
               "to choose one)", file=sys.stderr)
-    for node in ("engine", "actuator", "plant", "tcu", "recorder", "sim_clock"):
+    started = [n for n in ("engine", "actuator", "plant", "tcu", "recorder", "sim_clock")
+               if not (n == "tcu" and args.tcu == "external")]
+    for node in started:
         rosenv.node_executable(node, env)           # one line if something is not installed
 
     cfg = [f"config_file:={config_path or ''}"] if config_path else []
@@ -230,65 +309,91 @@ def run(args) -> int:
         "engine": cfg + [f"scenario.engine_model:={engine}"],
         "actuator": cfg,
         "plant": cfg,
-        "tcu": cfg,
+        "tcu": cfg + ([] if args.tcu == "ours" else
+                             ["lockstep:=false", f"rate_hz:={float(args.tcu_rate)!r}"]),
         "recorder": [f"bag_path:={out}"],
         "sim_clock": cfg + step + ["participants:=[" + ",".join(PARTICIPANTS) + "]",
-                                   f"realtime:={'true' if args.realtime else 'false'}"],
+                                   f"realtime:={'true' if args.realtime else 'false'}",
+                                   f"participant_timeout_s:={float(args.join_timeout)!r}"],
     }
+    plan = {n: plan[n] for n in started}
     if replace:
         _remove_bag(out)                            # --force, and it is a bag
-    old_env = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
+    old_env = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
+                                              rosenv.SHM_TRANSPORT[0])}
     os.environ.update({k: env[k] for k in old_env if k in env})
     log_dir = Path(tempfile.mkdtemp(prefix="dct-sim-run-"))
-    nodes = NodeSet(env, log_dir)
+    nodes = NodeSet(env, log_dir, _preexec_fifo(args.sched_fifo) if args.sched_fifo else None)
     old_handlers = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     watcher = None
     t_start = time.monotonic()
+    timeline.mark("domain choice")
     try:
-        watcher = StatusWatcher()
         for name, params in plan.items():
             nodes.start(name, _argv(name, env, params))
+        timeline.mark("node processes started")
+        watcher = StatusWatcher()
+        timeline.mark("status watcher (rclpy import and init)")
         from dct_sim.cosim import RunClock
         n_max = RunClock(config, h).n_max
         last_line = 0.0
-        failed: dict[str, int] = {}
-        died_at = None
+        failure = None
+        waited_tcu = False
         while True:
-            watcher.spin(0.1)
+            watcher.spin(0.05)
             codes = nodes.poll()
-            failed = {n: c for n, c in codes.items() if c != 0}
             if "sim_clock" in codes:
                 break
-            if failed:
-                # a node died: sim_clock notices (ack_timeout_s) and says which and where
-                died_at = died_at or time.monotonic()
-                if time.monotonic() - died_at > 5.0:
-                    break
+            dead = {n: c for n, c in codes.items() if n != "recorder" or c != 0}
+            if dead:                                # learnt from its exit, at once
+                failure = _child_failure(dead, watcher)
+                break
             now = time.monotonic()
+            hung = watcher.master_silent(now)
+            if hung is not None:
+                failure = (f"sim_clock (no run status for {hung:.1f} s although its process "
+                           "lives: it hangs or was stopped)")
+                break
+            if args.tcu == "external" and not waited_tcu and watcher.last is not None and \
+                    watcher.last.state == watcher.RS.STATE_WAITING and \
+                    "tcu" not in watcher.last.participants and now - t_start > 3.0:
+                waited_tcu = True
+                print("dct-sim run: waiting for your TCU to join as \"tcu\" "
+                      f"(docs/TCU_CONTRACT.md; up to {args.join_timeout:g} s) on "
+                      f"ROS_DOMAIN_ID={env['ROS_DOMAIN_ID'] if 'ROS_DOMAIN_ID' in env else 0}",
+                      file=sys.stderr, flush=True)
+            if watcher.first_running is not None and timeline.parts[-1][0].startswith("status"):
+                timeline.mark("discovery: every participant joined")
             if not args.quiet and now - last_line >= 0.5:
                 last_line = now
                 line = _progress(watcher, n_max, h)
                 if line:
                     print(line, file=sys.stderr, flush=True)
+        if watcher.first_running is not None and not timeline.parts[-1][0].startswith("run"):
+            if timeline.parts[-1][0].startswith("status"):
+                timeline.mark("discovery: every participant joined")
+            timeline.mark("run (lockstep)")
+        if failure is not None:
+            nodes.stop(["sim_clock"], grace_s=1.0)  # it says FAILED; the recorder closes the bag
         # sim_clock is done (or something failed): let the recorder close the bag (after a
         # failed run it does so final_linger_s after the FAILED status; SIGINT closes it too)
         clock_code = nodes.poll().get("sim_clock")
-        # (sim_clock killed: no FAILED status will come; SIGINT closes the bag at once)
         deadline = time.monotonic() + (10.0 if clock_code == 0 else
                                        0.0 if clock_code is not None and clock_code < 0 else 3.0)
         while "recorder" not in nodes.poll() and time.monotonic() < deadline:
-            watcher.spin(0.05)
+            watcher.spin(0.02)
         deadline = time.monotonic() + (0.0 if clock_code is not None and clock_code < 0 else
-                                       1.0)         # sim_clock's last status may be in flight
+                                       0.5)         # sim_clock's last status may be in flight
         while watcher.final is None and time.monotonic() < deadline:
-            watcher.spin(0.05)
+            watcher.spin(0.02)
         codes = nodes.poll()
         nodes.stop()
+        timeline.mark("bag closed, nodes stopped")
         wall = (watcher.end_wall or time.monotonic()) - \
             (watcher.first_running[0] if watcher.first_running else t_start)
         status = watcher.final or watcher.last
     except _Interrupted as sig:
-        nodes.stop()
+        _stop_on_signal(nodes)
         name = "SIGINT" if sig.signum == signal.SIGINT else "SIGTERM"
         print(f"dct-sim run: interrupted ({name}); every node stopped; bag {out} "
               f"{'kept' if out.exists() else 'not written'}", file=sys.stderr)
@@ -308,7 +413,43 @@ def run(args) -> int:
                 os.environ[k] = v
         if domain_id is not None:
             rosenv.release_domain_id(domain_id)
-    return _report(args, nodes, codes, status, out, engine, h, wall, summary_path, log_dir)
+    code = _report(args, nodes, codes, status, out, engine, h, wall, summary_path, log_dir,
+                   failure)
+    timeline.mark("summary from the bag")
+    if args.verbose:
+        print("where the time went:", file=sys.stderr)
+        for line in timeline.lines():
+            print(line, file=sys.stderr)
+    return code
+
+
+def _stop_on_signal(nodes) -> None:
+    """Ctrl-C (again and again): stop every child; further signals only hurry it up."""
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, signal.SIG_IGN)
+    nodes.stop()
+
+
+def _child_failure(dead: dict, watcher) -> str:
+    st = watcher.last
+    where = f" at step {st.step} (t = {st.sim_time_s:.6g} s)" if st is not None and \
+        st.state == watcher.RS.STATE_RUNNING else ""
+    return "; ".join(f"{n} ({'killed by signal ' + str(-c) if c < 0 else 'exited with ' + str(c)}"
+                     f"{where})" for n, c in dead.items())
+
+
+def check_summary_path(path: Path) -> None:
+    """``--summary-json``: refused before anything starts if it cannot be written."""
+    if path.is_dir():
+        raise UserError(f"--summary-json {path}: is a directory")
+    parent = path.absolute().parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=parent):
+            pass
+    except OSError as err:
+        raise UserError(f"--summary-json {path}: cannot write in {parent} ({err.strerror})") \
+            from None
 
 
 def check_output_path(out: Path, force: bool) -> bool:
@@ -350,10 +491,15 @@ def _remove_bag(out: Path) -> None:
     out.rmdir()
 
 
-def _report(args, nodes, codes, status, out, engine, h, wall, summary_path, log_dir) -> int:
+def _report(args, nodes, codes, status, out, engine, h, wall, summary_path, log_dir,
+            failure: str | None = None) -> int:
     from dct_sim.cosim import summarise
     from dct_sim.reference import format_summary
     failed = {n: c for n, c in codes.items() if c != 0}
+    if failure is not None:
+        bag = f"bag {out}" if out.exists() else f"bag {out} (not written)"
+        print(f"dct-sim run: failed: {failure}; {bag}; node logs in {log_dir}", file=sys.stderr)
+        return 1
     if failed or codes.get("sim_clock") is None:
         reason = status.reason if status is not None and status.reason else ""
         dead = {n: c for n, c in failed.items() if n != "sim_clock"}
@@ -387,9 +533,23 @@ def _report(args, nodes, codes, status, out, engine, h, wall, summary_path, log_
     except (SeriesError, OSError) as err:
         raise UserError(f"cannot read the recorded bag: {err}", code=1) from None
     summary = summarise(series, engine, h, wall)
-    print(format_summary(summary))
+    if status is not None:
+        summary["tcu"] = status.tcu or "tcu (lockstep)"
     if args.realtime and status is not None:
-        print(f"  real-time overruns     {status.overruns}")
+        summary["realtime"] = {
+            "late_periods": int(status.late_periods), "periods": int(status.step),
+            "lateness_p50_s": status.lateness_p50_s, "lateness_p99_s": status.lateness_p99_s,
+            "lateness_max_s": status.lateness_max_s,
+            "sched_fifo_priority": args.sched_fifo}
+    print(format_summary(summary))
+    if status is not None:
+        print(f"  TCU                    {summary['tcu']}")
+    if args.realtime and status is not None:
+        rt = summary["realtime"]
+        print(f"  real time              {rt['late_periods']} of {rt['periods']} periods late; "
+              f"lateness p50 {rt['lateness_p50_s'] * 1e3:.3f} ms, p99 "
+              f"{rt['lateness_p99_s'] * 1e3:.3f} ms, max {rt['lateness_max_s'] * 1e3:.3f} ms"
+              + (f" (SCHED_FIFO {args.sched_fifo})" if args.sched_fifo else ""))
     if status is not None and status.rejected_messages:
         print(f"  rejected inputs        {status.rejected_messages} (bad or stale messages, "
               "ignored; see the node logs)")

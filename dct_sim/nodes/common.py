@@ -169,9 +169,8 @@ def main_entry(factory: Callable, argv: list[str] | None = None, name: str = "",
     ``own_signals``: SIGINT/SIGTERM are handled in Python only (KeyboardInterrupt /
     :class:`Terminated` raised in the main thread when a wait returns), not by rclpy, so that the
     node can still publish before it goes (sim_clock: its waits are short)."""
-    os.environ.setdefault(DISCOVERY_RANGE_VAR, "LOCALHOST")
-    if not os.environ.get(DISCOVERY_RANGE_VAR):
-        os.environ[DISCOVERY_RANGE_VAR] = "LOCALHOST"
+    from dct_sim.rosenv import apply_dds_defaults
+    apply_dds_defaults(os.environ)
     # before rclpy.init: rclpy's own handler chains to this one, so SIGTERM also interrupts
     # pure Python work (e.g. a long physics step) at once.
     signal.signal(signal.SIGTERM, _on_sigterm)
