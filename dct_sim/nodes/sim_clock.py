@@ -18,8 +18,9 @@ The master is not a hop of a step (``dct_sim.nodes.protocol``):
    naming it. When nothing has moved for ``stall_timeout_s`` the run fails naming the
    participant whose inputs are all there (``protocol.culprit``): it is alive but hangs. A
    participant's own FAILED RunStatus (numerical failure) ends the run with its reason.
-4. DONE: when every roster member has acknowledged the final step (the plant marks it from the
-   end condition): RunStatus DONE with the plant's end reason; exit 0.
+4. DONE: when the plant has acknowledged the final step (it marks it from the end condition) and
+   every roster member has completed it (ACK, or a heartbeat that far): RunStatus DONE with the
+   plant's end reason; exit 0.
 
 RunStatus (transient local) is published on every state change and at least every
 ``status_period_s`` while running; ``participants`` lists the names seen (WAITING) or the roster.
@@ -111,7 +112,7 @@ class SimClock(_node_base()):  # type: ignore[misc]
         self.state = RunStatus.STATE_WAITING
         self.completed: dict[str, int] = {}
         self.started: set[str] = set()
-        self.final_acked: set[str] = set()
+        self.final_step: int | None = None
         self.last_move = 0.0
         self.end_note = ""
         self.phase = 0
@@ -139,10 +140,9 @@ class SimClock(_node_base()):  # type: ignore[misc]
         self.last_heard[name] = now
         self.started.add(name)
         step = int(msg.step)
-        if kind == P.ACK:
-            self.final_acked.add(name)
-            if name == "plant" and msg.note:
-                self.end_note = msg.note
+        if kind == P.ACK and name == "plant":
+            self.final_step = step          # the plant's ACK: the run's last step
+            self.end_note = msg.note
         if kind in (P.HEARTBEAT, P.ACK, P.PROGRESS):
             if kind == P.HEARTBEAT:
                 step -= 1                    # a heartbeat carries the number of steps completed
@@ -269,7 +269,8 @@ class SimClock(_node_base()):  # type: ignore[misc]
             now = monotonic()
             if self.participant_failure is not None:
                 return self._finish(RS.STATE_FAILED, self.participant_failure)
-            if self.final_acked >= roster:
+            if self.final_step is not None and all(
+                    self.completed.get(n, -1) >= self.final_step for n in roster):
                 return self._finish(RS.STATE_DONE, self.end_note or "final step done")
             if self.started < roster and now - last_start >= P.HEARTBEAT_PERIOD_S:
                 last_start = now
@@ -278,7 +279,7 @@ class SimClock(_node_base()):  # type: ignore[misc]
                 last_status = now
                 self.publish_status()
                 self.publish_clock()
-            silent = [n for n in self.roster if n not in self.final_acked
+            silent = [n for n in self.roster if not self._finished(n)
                       and now - self.last_heard.get(n, 0.0) > self.heartbeat_timeout_s]
             if silent:
                 return self._dead(silent, now)
@@ -291,8 +292,8 @@ class SimClock(_node_base()):  # type: ignore[misc]
             if idle >= limit:
                 return self._stalled(idle)
 
-    def _final_step(self) -> int | None:
-        return self.completed.get("plant") if "plant" in self.final_acked else None
+    def _finished(self, name: str) -> bool:
+        return self.final_step is not None and self.completed.get(name, -1) >= self.final_step
 
     def _dead(self, silent: list[str], now: float) -> int:
         parts = []
@@ -306,7 +307,7 @@ class SimClock(_node_base()):  # type: ignore[misc]
         return self._finish(self._RS.STATE_FAILED, reason)
 
     def _stalled(self, idle: float) -> int:
-        who = P.culprit(self.roster, self.completed, self._final_step(), "tcu" in self.roster)
+        who = P.culprit(self.roster, self.completed, self.final_step, "tcu" in self.roster)
         k = self.plant_step()
         if who is not None:
             name, step = who
