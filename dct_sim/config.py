@@ -46,21 +46,56 @@ class ScenarioParams:
     release_after_lockup_s: float = spec("s", nonnegative=True, doc="TCU de-energises after lockup")
     end_time_s: float = spec("s", positive=True, doc="run ends at this simulated time at the latest")
     end_after_lockup_s: float = spec("s", nonnegative=True, doc="or this long after lockup")
-    macro_step_s: float = spec("s", positive=True, maximum=1e-2, doc="coupling (lockstep) step")
+    exchange_step_s: float = spec("s", positive=True, maximum=1e-2,
+                                  doc="coupling (lockstep exchange) step between the subsystems")
     plant_max_sub_step_s: float = spec("s", positive=True, maximum=1e-3,
-                                       doc="largest internal step of the plant")
+                                       doc="largest internal step of the plant where an event "
+                                           "may fall or the sleeve moves")
+    plant_input_sub_step_s: float = spec("s", positive=True, maximum=1e-3,
+                                         doc="largest plant sub-step in a quiet phase while the "
+                                             "engine torque or piston force table varies")
     target_gear: int = spec(minimum=1, maximum=7)
+
+    @property
+    def macro_step_s(self) -> float:
+        """Deprecated name of :attr:`exchange_step_s` (read-only alias)."""
+        return self.exchange_step_s
 
     def validate(self):
         if self.end_time_s <= self.shift_command_time_s:
             return ("end_time_s", self.end_time_s,
                     f"a time after shift_command_time_s ({self.shift_command_time_s} s)")
-        if self.plant_max_sub_step_s > self.macro_step_s:
+        if self.plant_max_sub_step_s > self.plant_input_sub_step_s:
             return ("plant_max_sub_step_s", self.plant_max_sub_step_s,
-                    f"at most macro_step_s ({self.macro_step_s} s)")
-        if self.macro_step_s > self.end_time_s:
-            return ("macro_step_s", self.macro_step_s, f"at most end_time_s ({self.end_time_s} s)")
+                    f"at most plant_input_sub_step_s ({self.plant_input_sub_step_s} s)")
+        if self.plant_max_sub_step_s > self.exchange_step_s:
+            return ("plant_max_sub_step_s", self.plant_max_sub_step_s,
+                    f"at most exchange_step_s ({self.exchange_step_s} s)")
+        if self.exchange_step_s > self.end_time_s:
+            return ("exchange_step_s", self.exchange_step_s,
+                    f"at most end_time_s ({self.end_time_s} s)")
         return None
+
+
+#: old scenario key -> new one; the old key still loads (one deprecation line on stderr)
+DEPRECATED_SCENARIO_KEYS = {"macro_step_s": "exchange_step_s"}
+
+
+def _rename_deprecated(scenario: Any, source: str) -> Any:
+    """``scenario`` mapping with deprecated keys renamed (a one-line note on stderr each)."""
+    if not isinstance(scenario, dict):
+        return scenario
+    out = dict(scenario)
+    for old, new in DEPRECATED_SCENARIO_KEYS.items():
+        if old in out:
+            if new in out:
+                raise ConfigError(source, f"scenario.{old}", out[old],
+                                  f"no such key beside scenario.{new} (deprecated name of it)")
+            out[new] = out.pop(old)
+            import sys
+            print(f"{source}: scenario.{old} is deprecated, read as scenario.{new}",
+                  file=sys.stderr)
+    return out
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,6 +109,9 @@ class SimConfig:
     vehicle: VehicleParams
 
     def replace_scenario(self, **changes: Any) -> "SimConfig":
+        for old, new in DEPRECATED_SCENARIO_KEYS.items():
+            if old in changes:
+                changes[new] = changes.pop(old)
         return dataclasses.replace(self, scenario=dataclasses.replace(self.scenario, **changes))
 
 
@@ -148,7 +186,7 @@ def load_config(path: str | os.PathLike | None = None) -> SimConfig:
         records[section] = build(cls, _read_yaml(section_path, source), str(section_path))
     if "scenario" not in top:
         raise ConfigError(source, "scenario", "<missing>", "a mapping (ScenarioParams)")
-    scenario = build(ScenarioParams, top["scenario"], source, "scenario")
+    scenario = build(ScenarioParams, _rename_deprecated(top["scenario"], source), source, "scenario")
     _check_consistency(scenario, records, source)
     return SimConfig(source=source, scenario=scenario, **records)
 

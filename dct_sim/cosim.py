@@ -1,8 +1,18 @@
 """Monolithic co-simulation master: the lockstep loop of docs/ARCHITECTURE.md in one process.
 
 ``simulate(config)`` returns a :class:`Result` whose ``series`` is a structured numpy array with
-one row per macro step (FMPy style: named fields, SI units in the names). The ROS nodes run the
-same subsystem calls in the same order, so the two agree bit for bit at the same macro step.
+one row per exchange step (FMPy style: named fields, SI units in the names). The ROS nodes run
+the same subsystem calls in the same order, so the two agree bit for bit at the same exchange
+step and coupling.
+
+Multi-rate exchange (coupling ``"tables"``, the default): the engine sends its torque over the
+crank angle the step will cover, the actuator its piston force predicted over the step; the
+plant integrates the exchange step in its own sub-steps, evaluating both at each sub-step, and
+reports the transitions inside the step at its sub-step resolution (``event_times_s``,
+``event_kinds``) and the peaks over its sub-steps. Each row carries those reduced to fixed
+fields (first time of each event kind in the step, breakaways at the ring, the peaks), so that
+:func:`events` / :func:`summarise` are at the plant's internal resolution, not the exchange grid,
+for a series from :func:`simulate` and one rebuilt from a bag alike.
 """
 from __future__ import annotations
 
@@ -19,8 +29,8 @@ from dct_sim.physics import powertrain as pt
 from dct_sim.physics.engine import EngineInputs, make_engine
 from dct_sim.physics.hydraulics import Actuator, ActuatorInputs
 from dct_sim.physics.numerics import nonfinite_fields, numerical_failure_text
-from dct_sim.physics.plant import BLOCKING, FREE_FLY_HUB, INDEXING, LOCKED, NEUTRAL, \
-    PHASE_NAMES, UNBLOCKING, Plant, PlantInputs
+from dct_sim.physics.plant import BLOCKING, EVENT_CONE_SLIP, EVENT_CONE_STICK, EVENT_NAMES, \
+    FREE_FLY_HUB, INDEXING, LOCKED, NEUTRAL, PHASE_NAMES, UNBLOCKING, Plant, PlantInputs
 from dct_sim.physics.tcu import ReferenceTcu, TcuInputs, TcuParams
 
 SCALAR_FIELDS = (
@@ -37,7 +47,17 @@ SCALAR_FIELDS = (
 )
 DOF_FIELDS = tuple((f"angle_{n}_rad", float) for n in pt.DOF_NAMES_OPEN) + \
     tuple((f"speed_{n}_rad_s", float) for n in pt.DOF_NAMES_OPEN)
-SERIES_DTYPE = np.dtype(list(SCALAR_FIELDS) + list(DOF_FIELDS))
+#: per row, the transitions inside the step that ended at the row's time (PlantOutputs
+#: event_times_s / event_kinds reduced by :func:`event_row`): the first time of each kind in the
+#: step (NaN: none), the cone breakaways at the ring, and the peaks over the plant's sub-steps
+EVENT_TIME_FIELDS = tuple(f"event_{name}_s" for name in EVENT_NAMES)
+STEP_FIELDS = tuple((name, float) for name in EVENT_TIME_FIELDS) + (
+    ("ring_breakaways", np.int16), ("step_peak_sync_torque_nm", float),
+    ("step_peak_sleeve_force_n", float))
+SERIES_DTYPE = np.dtype(list(SCALAR_FIELDS) + list(DOF_FIELDS) + list(STEP_FIELDS))
+#: every in-step event of a run (Result.events)
+EVENT_DTYPE = np.dtype([("step", np.int64), ("time_s", float), ("kind", np.uint8)])
+COUPLINGS = ("tables", "derivative", "zoh")
 
 EVENT_KEYS = ("solenoid_on_s", "sleeve_move_start_s", "ring_contact_s", "sync_complete_s",
               "unblock_s", "ring_release_s", "indexing_start_s", "lockup_s")
@@ -46,12 +66,37 @@ EVENT_KEYS = ("solenoid_on_s", "sleeve_move_start_s", "ring_contact_s", "sync_co
 @dataclasses.dataclass(frozen=True)
 class Result:
     engine: str
-    macro_step_s: float
+    macro_step_s: float            # the exchange step (name kept for the callers)
     wall_time_s: float
     series: np.ndarray
+    events: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, EVENT_DTYPE))
+    coupling: str = "tables"
+
+    @property
+    def exchange_step_s(self) -> float:
+        return self.macro_step_s
 
     def summary(self) -> dict:
         return summarise(self.series, self.engine, self.macro_step_s, self.wall_time_s)
+
+
+def event_row(times, kinds, phase_at_start: int) -> tuple:
+    """One step's events reduced to the row fields of STEP_FIELDS without the peaks: the
+    first time of each kind (NaN: none) and the cone breakaways at the ring (stuck -> slipping
+    with the sleeve still at the ring: the phase after the sub-step is blocking or unblocking).
+    ``phase_at_start``: the phase at the start of the step (the previous row's)."""
+    first = [math.nan] * len(EVENT_NAMES)
+    breakaways = 0
+    phase = phase_at_start
+    for t, kind in zip(times, kinds):
+        kind = int(kind)
+        if math.isnan(first[kind]):
+            first[kind] = float(t)
+        if kind < EVENT_CONE_STICK:
+            phase = kind
+        elif kind == EVENT_CONE_SLIP and phase in (BLOCKING, UNBLOCKING):
+            breakaways += 1
+    return (*first, breakaways)
 
 
 _OPEN_FROM_CLOSED = np.array([i if i < pt.SYNC2 else i - 1 for i in range(len(pt.DOF_NAMES_OPEN))])
@@ -87,25 +132,35 @@ class RunClock:
 
 def simulate(config: SimConfig, engine_model: str | None = None, macro_step_s: float | None = None,
              progress: Callable[[float, float, int, str], None] | None = None,
-             coupling: str = "derivative") -> Result:
+             coupling: str = "tables") -> Result:
     """Run the scenario in one process; ``progress(sim_t, fraction, steps_per_s, phase)``.
+    ``macro_step_s``: the exchange step (default ``scenario.exchange_step_s``).
 
-    ``coupling="derivative"`` passes the actuator's force/velocity sensitivity to the plant
-    (the default, as the nodes do); ``"zoh"`` holds the piston force constant over a step.
+    ``coupling``: ``"tables"`` (the default, the multi-rate exchange): the engine's torque over
+    crank angle and the actuator's predicted force over the step, with the force/velocity
+    sensitivity; ``"derivative"``: torque and force held over the step, the force corrected
+    with the sensitivity (the scheme before the multi-rate exchange); ``"zoh"``: torque and
+    force held (plain zero-order hold, the baseline).
     """
-    if coupling not in ("derivative", "zoh"):
-        raise ValueError(f"coupling {coupling!r}: expected 'derivative' or 'zoh'")
-    use_gradient = coupling == "derivative"
+    if coupling not in COUPLINGS:
+        raise ValueError(f"coupling {coupling!r}: expected one of {', '.join(COUPLINGS)}")
+    use_gradient = coupling != "zoh"
+    use_tables = coupling == "tables"
     sc = config.scenario
     engine_model = engine_model or sc.engine_model
-    h = macro_step_s or sc.macro_step_s
+    h = macro_step_s or sc.exchange_step_s
     if sc.plant_max_sub_step_s > h:
         config = config.replace_scenario(plant_max_sub_step_s=h)
+    if config.scenario.plant_input_sub_step_s > h:
+        config = config.replace_scenario(plant_input_sub_step_s=h)
+    h_table = h if use_tables else 0.0       # the subsystems make tables for this horizon
     plant, actuator = Plant(config), Actuator(config.hydraulics)
     engine, tcu = make_engine(config.engine, engine_model), ReferenceTcu(tcu_params(config))
     clock = RunClock(config, h)
     rows: list[tuple] = []
+    ev_rows: list[tuple] = []
     p_state, p_out = plant.initial()
+    phase_before = p_out.phase
     a_state, e_state, t_state = actuator.initial(p_out.sleeve_position_m), engine.initial(), tcu.initial()
     wall0 = last_report = time.perf_counter()
     _check_finite("plant state", p_out, 0.0, p_out.phase, ())
@@ -114,11 +169,11 @@ def simulate(config: SimConfig, engine_model: str | None = None, macro_step_s: f
         t_k = k * h
         t_state, cmd = tcu.step(t_state, TcuInputs(t_k, p_out.locked), h)
         e_in = EngineInputs(p_out.engine_speed_rad_s, p_out.engine_crank_angle_rad, sc.throttle)
-        e_state, e_out = engine.step(e_state, e_in, h)
+        e_state, e_out = engine.step(e_state, e_in, h_table)
         _check_finite("engine output", e_out, t_k, p_out.phase, e_in)
         a_in = ActuatorInputs(t_k, p_out.sleeve_position_m, cmd.engage_solenoid_on,
                               cmd.release_solenoid_on, cmd.supply_pressure_pa)
-        a_state, a_out = actuator.step(a_state, a_in, h)
+        a_state, a_out = actuator.step(a_state, a_in, h_table)
         _check_finite("actuator output", a_out, t_k, p_out.phase, a_in)
         q = open_vector(p_out.angle_rad, p_out.locked)
         w = open_vector(p_out.speed_rad_s, p_out.locked)
@@ -130,12 +185,14 @@ def simulate(config: SimConfig, engine_model: str | None = None, macro_step_s: f
                      a_out.chamber1_pressure_pa, a_out.chamber2_pressure_pa,
                      a_out.supply_pressure_pa, a_out.piston_force_n,
                      a_out.force_velocity_gradient_n_s_m, a_out.engage_solenoid_on,
-                     a_out.release_solenoid_on, cmd.engage_solenoid_on, *q.tolist(), *w.tolist()))
+                     a_out.release_solenoid_on, cmd.engage_solenoid_on, *q.tolist(), *w.tolist(),
+                     *event_row(p_out.event_times_s, p_out.event_kinds, phase_before),
+                     p_out.step_peak_sync_torque_nm, p_out.step_peak_sleeve_force_n))
+        ev_rows.extend((k, t, kind) for t, kind in zip(p_out.event_times_s, p_out.event_kinds))
+        phase_before = p_out.phase
         if clock.finished(k, p_out.locked):
             break
-        p_in = PlantInputs(e_out.torque_nm, a_out.piston_force_n,
-                           a_out.force_velocity_gradient_n_s_m if use_gradient else 0.0,
-                           a_out.sleeve_velocity_m_s)
+        p_in = plant_inputs(e_out, a_out, use_gradient)
         p_state, p_out = plant.step(p_state, p_in, h)
         # the plant node makes the same check on the state it would publish next
         _check_finite("plant state", p_out, (k + 1) * h, p_out.phase, p_in)
@@ -146,7 +203,19 @@ def simulate(config: SimConfig, engine_model: str | None = None, macro_step_s: f
                 last_report = now
                 progress(t_k, k / clock.n_max, int(k / (now - wall0)), PHASE_NAMES[p_out.phase])
     wall = time.perf_counter() - wall0
-    return Result(engine_model, h, wall, np.array(rows, dtype=SERIES_DTYPE))
+    return Result(engine_model, h, wall, np.array(rows, dtype=SERIES_DTYPE),
+                  np.array(ev_rows, dtype=EVENT_DTYPE), coupling)
+
+
+def plant_inputs(e_out, a_out, use_gradient: bool = True) -> PlantInputs:
+    """The plant's inputs of step k from the engine's and the actuator's outputs of step k
+    (the tables pass through as they are; empty ones mean held values)."""
+    return PlantInputs(e_out.torque_nm, a_out.piston_force_n,
+                       a_out.force_velocity_gradient_n_s_m if use_gradient else 0.0,
+                       a_out.sleeve_velocity_m_s,
+                       e_out.table_crank_angle_start_rad, e_out.table_crank_angle_step_rad,
+                       tuple(e_out.table_torque_nm), a_out.force_table_step_s,
+                       tuple(a_out.force_table_n))
 
 
 def _check_finite(what: str, outputs, t_s: float, phase: int, inputs) -> None:
@@ -162,7 +231,34 @@ def _first_time(series: np.ndarray, mask: np.ndarray) -> float | None:
     return float(series["time_s"][idx[0]]) if idx.size else None
 
 
+def _first_event(series: np.ndarray, kinds) -> float | None:
+    """Earliest in-step time of any of ``kinds`` in the first row that has one."""
+    t = np.fmin.reduce([series[EVENT_TIME_FIELDS[k]] for k in kinds], axis=0)
+    idx = np.flatnonzero(~np.isnan(t))
+    return float(t[idx[0]]) if idx.size else None
+
+
 def events(series: np.ndarray) -> dict:
+    """Event times at the plant's internal resolution (the in-step event fields), except
+    ``solenoid_on_s`` (the actuator's active solenoid, on the exchange grid). A series without
+    the in-step fields (an older one) falls back to :func:`grid_events`."""
+    if EVENT_TIME_FIELDS[0] not in (series.dtype.names or ()):
+        return grid_events(series)
+    phases = range(LOCKED + 1)
+    return {
+        "solenoid_on_s": _first_time(series, series["engage_solenoid_on"]),
+        "sleeve_move_start_s": _first_event(series, phases[NEUTRAL + 1:]),
+        "ring_contact_s": _first_event(series, phases[BLOCKING:]),
+        "sync_complete_s": _first_event(series, (EVENT_CONE_STICK, UNBLOCKING)),
+        "unblock_s": _first_event(series, phases[UNBLOCKING:]),
+        "ring_release_s": _first_event(series, phases[FREE_FLY_HUB:]),
+        "indexing_start_s": _first_event(series, (INDEXING,)),
+        "lockup_s": _first_event(series, (LOCKED,)),
+    }
+
+
+def grid_events(series: np.ndarray) -> dict:
+    """Event times as the first row (exchange-grid time) where the state shows them."""
     phase = series["phase"]
     blocking = phase == BLOCKING
     return {
@@ -178,15 +274,25 @@ def events(series: np.ndarray) -> dict:
 
 
 def stick_slip_episodes(series: np.ndarray) -> int:
-    """Breakaways of the stuck cone (stuck -> slipping) while the sleeve is at the ring."""
+    """Breakaways of the stuck cone (stuck -> slipping) while the sleeve is at the ring, at the
+    plant's internal resolution (``ring_breakaways`` of the rows)."""
+    if "ring_breakaways" in (series.dtype.names or ()):
+        return int(np.sum(series["ring_breakaways"]))
     at_ring = (series["phase"] == BLOCKING) | (series["phase"] == UNBLOCKING)
     stuck = series["cone_stuck"] & at_ring
     return int(np.count_nonzero(stuck[:-1] & ~stuck[1:] & at_ring[1:]))
 
 
 def summarise(series: np.ndarray, engine: str, macro_step_s: float, wall_time_s: float) -> dict:
+    """``peak_sync_torque_nm`` / ``peak_sleeve_force_n``: the largest over the plant's
+    sub-steps (the lockup impulse excluded: it is ``lockup_impulse_nm``)."""
     impulse = series["lockup_impulse_nm"]
-    torque = np.where(impulse > 0, series["sync_torque_nm"] * 0, series["sync_torque_nm"])
+    if "step_peak_sync_torque_nm" in (series.dtype.names or ()):
+        torque = series["step_peak_sync_torque_nm"]
+        force = series["step_peak_sleeve_force_n"]
+    else:
+        torque = np.where(impulse > 0, series["sync_torque_nm"] * 0, series["sync_torque_nm"])
+        force = series["sleeve_force_n"]
     return {
         "engine": engine,
         "sim_time_s": float(series["time_s"][-1]),
@@ -195,6 +301,7 @@ def summarise(series: np.ndarray, engine: str, macro_step_s: float, wall_time_s:
         "events": events(series),
         "stick_slip_episodes": stick_slip_episodes(series),
         "peak_sync_torque_nm": float(np.max(np.abs(torque))) if len(torque) else 0.0,
+        "peak_sleeve_force_n": float(np.max(force)) if len(force) else 0.0,
         "lockup_impulse_nm": float(np.max(impulse)) if len(impulse) else 0.0,
     }
 

@@ -7,7 +7,7 @@ A node declares
   :func:`dct_sim.config.load_config`;
 * every field of the configuration sections it uses, flattened with dots under the section
   name, with the loaded file's values as defaults, e.g. ``synchroniser.cone.mean_radius_m`` or
-  ``scenario.macro_step_s``. A list of lists (a table such as ``engine.mean_map.torque_nm``)
+  ``scenario.exchange_step_s``. A list of lists (a table such as ``engine.mean_map.torque_nm``)
   becomes one array parameter per row, ``engine.mean_map.torque_nm.0``, ``...torque_nm.1``, ...
 
 so ``-p name:=value`` and ``--params-file`` override any of them. The parameter values are then
@@ -40,6 +40,9 @@ NODE_SECTIONS: dict[str, tuple[str, ...]] = {
     "tcu": ("scenario",),
     "sim_clock": ("scenario",),
 }
+
+#: deprecated parameter name -> its new name (``-p scenario.macro_step_s:=...`` still works)
+ALIASES = {"scenario.macro_step_s": "scenario.exchange_step_s"}
 
 #: parameters rclpy itself declares or reads; never reported as unknown overrides
 _ROS_OWN = ("use_sim_time", "start_type_description_service")
@@ -152,9 +155,12 @@ def declare_config(node, sections: Iterable[str], extra: Iterable[str] = ()):
     declared = node.declare_parameters("", [(name, default, _dynamic()) for name, _s, _p, default
                                             in params])
     values = {p.name: p.value for p in declared}
-    overridden = {name for name, _s, _p, default in params if plain(values[name]) != default}
     overrides = getattr(node, "_parameter_overrides", {})
-    unknown = unknown_overrides(overrides, [CONFIG_FILE, *values, *extra])
+    for old, new in ALIASES.items():      # a deprecated name sets the new parameter
+        if old in overrides and new in values and new not in overrides:
+            values[new] = overrides[old].value
+    overridden = {name for name, _s, _p, default in params if plain(values[name]) != default}
+    unknown = unknown_overrides(overrides, [CONFIG_FILE, *values, *extra, *ALIASES])
     if unknown:
         name = unknown[0]
         raise ConfigError(f"node {node.get_name()}: ROS parameter", name,

@@ -193,11 +193,39 @@ class EngineInputs:
 
 @dataclasses.dataclass(frozen=True, slots=True)
 class EngineOutputs:
-    torque_nm: float            # applied to the engine DOF, held over [t_k, t_k+1)
+    torque_nm: float            # at t_k; held over [t_k, t_k+1) when the table is empty
     crank_angle_rad: float      # wrapped to [0, 4 pi)
     speed_rad_s: float
     throttle: float
     model: int                  # MODEL_MEAN | MODEL_HARMONIC (EngineOutput.msg)
+    # multi-rate exchange: torque_nm over crank angle for the exchange step ahead (EngineOutput.msg)
+    table_crank_angle_start_rad: float = 0.0  # angle of table_torque_nm[0]: crank_angle_rad's
+                                              # coordinate continued without wrapping
+    table_crank_angle_step_rad: float = 0.0   # table spacing (> 0 when the table is not empty)
+    table_torque_nm: tuple = ()               # empty: the torque does not depend on crank angle
+
+
+#: the crank-angle table covers the angle the step would cover at the speed of t_k, this much
+#: more (relative), and TABLE_MARGIN_STEPS table steps more at either end
+TABLE_SPEED_MARGIN = 0.5
+TABLE_MARGIN_STEPS = 2
+
+
+def interpolate_table(start: float, step: float, table, x: float) -> float:
+    """Linear interpolation of ``table`` (values at start + i*step) at ``x``, clamped to its
+    ends. Shared by the plant for the engine torque (x = crank angle) and the piston force
+    (x = time in the step)."""
+    n = len(table)
+    if n == 1 or step <= 0.0:
+        return table[0]
+    u = (x - start) / step
+    if u <= 0.0:
+        return table[0]
+    if u >= n - 1:
+        return table[n - 1]
+    i = int(u)
+    f = u - i
+    return table[i] + f * (table[i + 1] - table[i])
 
 
 def wrap_crank_angle(angle_rad: float) -> float:
@@ -478,9 +506,32 @@ class HarmonicEngine:
 
     def step(self, state: EngineState, inputs: EngineInputs, dt: float
              ) -> tuple[EngineState, EngineOutputs]:
+        """Torque at t_k and, for dt > 0, its table over the crank angle of [t_k, t_k + dt]
+        (:meth:`torque_table`)."""
         torque = self.torque(inputs.speed_rad_s, inputs.crank_angle_rad, inputs.throttle)
-        return state, EngineOutputs(torque, wrap_crank_angle(inputs.crank_angle_rad),
-                                    inputs.speed_rad_s, inputs.throttle, MODEL_HARMONIC)
+        theta = wrap_crank_angle(inputs.crank_angle_rad)
+        start, step, table = self.torque_table(inputs.speed_rad_s, theta, inputs.throttle, dt)
+        return state, EngineOutputs(torque, theta, inputs.speed_rad_s, inputs.throttle,
+                                    MODEL_HARMONIC, start, step, table)
+
+    def torque_table(self, speed_rad_s: float, crank_angle_rad: float, throttle: float,
+                     dt: float) -> tuple[float, float, tuple]:
+        """``(start, step, torques)``: the torque at speed ``speed_rad_s`` and ``throttle`` at
+        crank angles start + i*step covering the angle the engine turns through in ``dt`` from
+        ``crank_angle_rad`` (TABLE_SPEED_MARGIN more, TABLE_MARGIN_STEPS steps either side).
+        The step is the engine's own table step and the points are its grid nodes (continued
+        without wrapping from ``crank_angle_rad``), so linear interpolation in the table is the
+        model's own torque at that speed. ``dt <= 0``: an empty table."""
+        if not dt > 0.0:
+            return 0.0, 0.0, ()
+        turn = speed_rad_s * dt * (1.0 + TABLE_SPEED_MARGIN)
+        lo = crank_angle_rad + min(turn, 0.0)
+        hi = crank_angle_rad + max(turn, 0.0)
+        k0 = math.floor(lo * self._inv_step) - TABLE_MARGIN_STEPS
+        k1 = math.ceil(hi * self._inv_step) + TABLE_MARGIN_STEPS
+        step = self.step_rad
+        table = tuple(self.torque(speed_rad_s, k * step, throttle) for k in range(k0, k1 + 1))
+        return k0 * step, step, table
 
 
 def make_engine(params: EngineParams, model: str) -> MeanTorqueEngine | HarmonicEngine:

@@ -78,6 +78,11 @@ class ActuatorOutputs(NamedTuple):
     sleeve_velocity_m_s: float
     engage_solenoid_on: bool
     release_solenoid_on: bool
+    # multi-rate exchange (ActuatorOutput.msg): piston force predicted at t_k + i*force_table_step_s
+    # over the exchange step, chambers integrated ahead with the sleeve moving at
+    # sleeve_velocity_m_s; empty: piston_force_n held (sleeve at rest, chambers settled)
+    force_table_step_s: float = 0.0
+    force_table_n: tuple = ()
 
 
 class Actuator:
@@ -187,7 +192,50 @@ class Actuator:
             v_mean = (inputs.sleeve_position_m - state.sleeve_position_m) / (t_new - state.time_s)
         new_state = ActuatorState(t_new, p1, p2, inputs.sleeve_position_m, v_mean, command,
                                   active, tuple(pending))
-        return new_state, self.outputs(new_state)
+        out = self.outputs(new_state)
+        if dt > 0.0:
+            step, table = self.force_table(new_state, dt)
+            out = out._replace(force_table_step_s=step, force_table_n=table)
+        return new_state, out
+
+    def force_table(self, state: ActuatorState, horizon_s: float) -> tuple[float, tuple]:
+        """``(step, forces)``: the piston force predicted at t_k + i*step, i = 0..n, step =
+        ``sub_step_s`` (shortened so that n*step = ``horizon_s``), integrating the chambers
+        ahead from ``state`` with the sleeve extrapolated at its current velocity and the
+        pending solenoid switchings applied when they fall due. Only a prediction: ``state``
+        is not advanced (the next ``step`` integrates along the real sleeve motion).
+        ``(0.0, ())`` when nothing would change (sleeve at rest, chambers settled, no
+        switching due): the plant then holds ``piston_force_n``."""
+        t0, x0, v = state.time_s or 0.0, state.sleeve_position_m, state.sleeve_velocity_m_s
+        p1, p2 = state.chamber1_pressure_pa, state.chamber2_pressure_pa
+        active, pending = state.active, list(state.pending)
+        t_end = t0 + horizon_s
+        if v == 0.0 and not (pending and pending[0][0] < t_end):
+            engage, release, supply = active
+            pe = self.p.exhaust_pressure_pa
+            if self._settled(p1, supply if engage else pe, horizon_s) and \
+                    self._settled(p2, supply if release else pe, horizon_s):
+                return 0.0, ()
+        n = max(1, math.ceil(horizon_s / self.p.sub_step_s - 1e-9))
+        step = horizon_s / n
+        a = self.area_m2
+        forces = [(p1 - p2) * a]
+        t = t0
+        for i in range(1, n + 1):
+            t_i = t0 + i * step
+            while True:           # split the interval at switchings that fall inside it
+                t_switch = pending[0][0] if pending else math.inf
+                t_stop = min(t_switch, t_i)
+                x_a = min(max(x0 + v * (t - t0), 0.0), self.p.max_stroke_m)
+                x_b = min(max(x0 + v * (t_stop - t0), 0.0), self.p.max_stroke_m)
+                p1, p2 = self._advance(p1, p2, x_a, x_b, t_stop - t, active)
+                t = t_stop
+                if t_switch <= t_i:
+                    active = pending.pop(0)[1:]
+                else:
+                    break
+            forces.append((p1 - p2) * a)
+        return step, tuple(forces)
 
     def velocity_gradient_n_s_m(self, state: ActuatorState) -> float:
         """Quasi-steady d(force)/d(velocity): each chamber's pressure settles (time constant

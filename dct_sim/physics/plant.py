@@ -21,11 +21,15 @@ from scipy.linalg import expm, null_space
 
 from dct_sim.physics import powertrain as pt
 from dct_sim.physics import synchroniser as sy
+from dct_sim.physics.engine import interpolate_table
 from dct_sim.physics.vehicle import resistance_torque_nm
 
 NEUTRAL, DETENT, FREE_FLY_RING, BLOCKING, UNBLOCKING, FREE_FLY_HUB, INDEXING, LOCKED = range(8)
 PHASE_NAMES = ("neutral", "detent", "free_fly_ring", "blocking", "unblocking",
                "free_fly_hub", "indexing", "locked")
+
+EVENT_CONE_STICK, EVENT_CONE_SLIP = 8, 9      # PlantState.msg; 0-7: the phase entered
+EVENT_NAMES = PHASE_NAMES + ("cone_stick", "cone_slip")
 
 G2, S2 = pt.GEAR2, pt.SYNC2
 FOUR_PI = 4.0 * math.pi
@@ -36,6 +40,13 @@ class PlantInputs(NamedTuple):
     piston_force_n: float
     force_velocity_gradient_n_s_m: float = 0.0
     force_velocity_m_s: float = 0.0        # sleeve velocity the force was evaluated at
+    # multi-rate exchange (docs/SYNCHRONISER.md): torque over crank angle, force over time in
+    # the step; an empty table holds engine_torque_nm / piston_force_n over the step
+    engine_table_crank_angle_start_rad: float = 0.0
+    engine_table_crank_angle_step_rad: float = 0.0
+    engine_table_torque_nm: tuple = ()
+    force_table_step_s: float = 0.0
+    force_table_n: tuple = ()
 
 
 class PlantState(NamedTuple):
@@ -72,6 +83,12 @@ class PlantOutputs(NamedTuple):
     engine_crank_angle_rad: float
     vehicle_resistance_torque_nm: float
     lockup_impulse_nm: float               # |angular impulse| of lockup / step length, else 0
+    # transitions inside the step that ended at time_s, at the sub-step resolution
+    # (PlantState.msg): kinds 0-7 phase entered, EVENT_CONE_STICK, EVENT_CONE_SLIP
+    event_times_s: tuple = ()
+    event_kinds: tuple = ()
+    step_peak_sync_torque_nm: float = 0.0  # max |sync torque| over the sub-steps (no lockup impulse)
+    step_peak_sleeve_force_n: float = 0.0  # max axial sleeve force over the sub-steps
 
 
 class _Discretisation:
@@ -107,6 +124,7 @@ class Plant:
         self.sp = config.synchroniser
         self.vp = config.vehicle
         self.max_sub_step_s = max_sub_step_s or config.scenario.plant_max_sub_step_s
+        self.input_sub_step_s = max(config.scenario.plant_input_sub_step_s, self.max_sub_step_s)
         m = pt.build_matrices(self.ptp, locked=False)
         self.J, self.C, self.K = m.J, m.C, m.K
         self.names_open = tuple(m.dof_names)
@@ -150,6 +168,36 @@ class Plant:
     def _force(self, inputs: PlantInputs, v: float) -> float:
         return inputs.piston_force_n + inputs.force_velocity_gradient_n_s_m * (v - inputs.force_velocity_m_s)
 
+    def _piston_force_at(self, inputs: PlantInputs, t_in_step_s: float, v: float) -> float:
+        """Piston force at time ``t_in_step_s`` after the step's start (the force table,
+        interpolated, else the held force) plus the velocity correction."""
+        table = inputs.force_table_n
+        if not table:
+            return self._force(inputs, v)
+        f = interpolate_table(0.0, inputs.force_table_step_s, table, t_in_step_s)
+        return f + inputs.force_velocity_gradient_n_s_m * (v - inputs.force_velocity_m_s)
+
+    def _engine_torque_at(self, inputs: PlantInputs, engine_angle_rad: float) -> float:
+        """Engine torque at the plant's engine angle ``engine_angle_rad`` in the table's
+        coordinate (see ``_engine_angle_offset``); the held torque without a table."""
+        table = inputs.engine_table_torque_nm
+        if not table:
+            return inputs.engine_torque_nm
+        return interpolate_table(inputs.engine_table_crank_angle_start_rad,
+                                 inputs.engine_table_crank_angle_step_rad, table, engine_angle_rad)
+
+    @staticmethod
+    def _engine_angle_offset(inputs: PlantInputs, engine_angle_rad: float) -> float:
+        """Whole cycles (4 pi) between the plant's unwrapped engine angle at the step's start
+        and the table's coordinate (the wrapped crank angle the engine was given, continued)."""
+        if not inputs.engine_table_torque_nm:
+            return 0.0
+        return FOUR_PI * round((engine_angle_rad - inputs.engine_table_crank_angle_start_rad)
+                               / FOUR_PI)
+
+    def _inputs_vary(self, inputs: PlantInputs) -> bool:
+        return len(inputs.engine_table_torque_nm) > 1 or len(inputs.force_table_n) > 1
+
     def _viscous_coefficient(self, x: float) -> float:
         cone = self.sp.cone
         film = sy.oil_film_m(cone, x, self.sp.sleeve.ring_contact_position_m)
@@ -191,9 +239,13 @@ class Plant:
         redone in sub-steps of at most ``max_sub_step_s``."""
         n_fine = max(1, math.ceil(dt / self.max_sub_step_s - 1e-9))
         if n_fine > 1 and self._quiet(state, inputs):
-            coarse = self._advance(state, inputs, dt, 1)
-            if coarse[0].phase == state.phase and coarse[0].cone_stuck == state.cone_stuck:
-                return coarse
+            # held inputs: one step; varying tables: sub-steps of at most input_sub_step_s
+            n_coarse = max(1, math.ceil(dt / self.input_sub_step_s - 1e-9)) \
+                if self._inputs_vary(inputs) else 1
+            if n_coarse < n_fine:
+                coarse = self._advance(state, inputs, dt, n_coarse)
+                if not coarse[1].event_kinds:          # no transition inside: accepted
+                    return coarse
         return self._advance(state, inputs, dt, n_fine)
 
     def _quiet(self, state: PlantState, inputs: PlantInputs) -> bool:
@@ -201,7 +253,10 @@ class Plant:
             return True
         if state.phase == NEUTRAL:
             sl = self.sp.sleeve
-            return self._force(inputs, 0.0) <= sl.detent_preload_n + sl.seal_drag_coulomb_n
+            f = self._force(inputs, 0.0)
+            if inputs.force_table_n:
+                f += max(inputs.force_table_n) - inputs.piston_force_n
+            return f <= sl.detent_preload_n + sl.seal_drag_coulomb_n
         return False
 
     def _advance(self, state: PlantState, inputs: PlantInputs, dt: float, n_sub: int):
@@ -213,19 +268,23 @@ class Plant:
             state.merge_offset_rad
         sl, ch, cone = self.sp.sleeve, self.sp.chamfer, self.sp.cone
         sum_cone = sum_chamfer = sum_sync = sum_axial = 0.0   # means over the step, on gear2
+        last_phase, last_stuck = phase, stuck
         impulse_nm = 0.0
         u = np.zeros(q.shape[0])
         t_v = 0.0
-        for _ in range(n_sub):
+        ev_t, ev_k, peak_sync, peak_axial = [], [], 0.0, 0.0   # in-step events and peaks
+        eng_off = self._engine_angle_offset(inputs, q[pt.ENGINE])
+        for i_sub in range(n_sub):
+            t_mid = (i_sub + 0.5) * h                           # inputs at the sub-step's middle
             u[:] = 0.0
-            u[pt.ENGINE] = inputs.engine_torque_nm
+            u[pt.ENGINE] = self._engine_torque_at(inputs, q[pt.ENGINE] + 0.5 * h * w[pt.ENGINE] - eng_off)
             t_v = resistance_torque_nm(self.vp, w[pt.VEHICLE])
             u[pt.VEHICLE] = -t_v
             slip = w[G2] - w[S2]
             t_cone = t_chamfer = t_sync = f_axial = 0.0
             # ---- synchroniser torque and free sleeve motion for this sub-step -----------
             if phase in (NEUTRAL, DETENT, FREE_FLY_RING, FREE_FLY_HUB):
-                f_h = self._force(inputs, v)
+                f_h = self._piston_force_at(inputs, t_mid, v)
                 if phase == FREE_FLY_HUB:
                     t_cone = -self.visc_contact * slip
                     resist = math.copysign(sy.ring_slide_friction_n(sl, ch, t_cone), v)
@@ -245,7 +304,7 @@ class Plant:
                     v += (f_h - resist - drag) / sl.mass_kg * h
                     x += v * h
             elif phase == BLOCKING:
-                f_axial = max(self._force(inputs, v), 0.0)
+                f_axial = max(self._piston_force_at(inputs, t_mid, v), 0.0)
                 t_b = sy.chamfer_torque_nm(ch, f_axial)
                 t_chamfer = -s * t_b
                 if stuck:
@@ -264,12 +323,12 @@ class Plant:
                     t_cone = -direction * sy.cone_friction_torque_nm(cone, f_axial)
                 t_sync = t_cone
             elif phase == UNBLOCKING:
-                f_axial = max(self._force(inputs, v) - sy.seal_drag_n(sl, v), 0.0)
+                f_axial = max(self._piston_force_at(inputs, t_mid, v) - sy.seal_drag_n(sl, v), 0.0)
                 t_b = sy.chamfer_torque_nm(ch, f_axial, sleeve_forward=v >= 0.0)
                 t_lim = sy.cone_friction_torque_nm(cone, f_axial, static=True)
                 t_cone = t_chamfer = t_sync = -s * min(t_b, t_lim)   # ring between: in series
             elif phase == INDEXING:
-                f_axial = max(self._force(inputs, v) - sy.seal_drag_n(sl, v), 0.0)
+                f_axial = max(self._piston_force_at(inputs, t_mid, v) - sy.seal_drag_n(sl, v), 0.0)
                 sigma = 1.0 if hub_off >= 0 else -1.0
                 t_chamfer = -sigma * sy.chamfer_torque_nm(ch, f_axial, sleeve_forward=v >= 0.0)
                 t_cone = -self.visc_contact * slip
@@ -335,11 +394,24 @@ class Plant:
             sum_chamfer += t_chamfer
             sum_sync += t_sync
             sum_axial += f_axial
+            # ---- in-step events (at the end of this sub-step) and peaks -------------------
+            if phase != last_phase:
+                ev_t.append(state.time_s + (i_sub + 1) * h)
+                ev_k.append(phase)
+                last_phase = phase
+            if stuck != last_stuck:
+                ev_t.append(state.time_s + (i_sub + 1) * h)
+                ev_k.append(EVENT_CONE_STICK if stuck else EVENT_CONE_SLIP)
+                last_stuck = stuck
+            peak_sync = max(peak_sync, abs(t_sync))
+            peak_axial = max(peak_axial, f_axial)
         new_state = PlantState(state.time_s + dt, q, w, x, v, phase, stuck, locked, s, rel_ref,
                                hub_off, d_off)
         return new_state, self._outputs(new_state, sum_cone / n_sub, sum_chamfer / n_sub,
                                         sum_sync / n_sub + impulse_nm, sum_axial / n_sub, t_v,
-                                        abs(impulse_nm))
+                                        abs(impulse_nm))._replace(
+            event_times_s=tuple(ev_t), event_kinds=tuple(ev_k),
+            step_peak_sync_torque_nm=float(peak_sync), step_peak_sleeve_force_n=float(peak_axial))
 
     def _hub_surface_m(self, delta: float) -> float:
         """Sleeve position when its tooth tip touches the hub chamfer at relative angle delta."""
