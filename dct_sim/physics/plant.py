@@ -31,6 +31,9 @@ PHASE_NAMES = ("neutral", "detent", "free_fly_ring", "blocking", "unblocking",
 EVENT_CONE_STICK, EVENT_CONE_SLIP = 8, 9      # PlantState.msg; 0-7: the phase entered
 EVENT_NAMES = PHASE_NAMES + ("cone_stick", "cone_slip")
 
+#: sleeve velocity below which the force table's velocity correction is linear (_piston_force_at)
+ORIFICE_CORRECTION_MIN_VELOCITY_M_S = 1e-3
+
 G2, S2 = pt.GEAR2, pt.SYNC2
 FOUR_PI = 4.0 * math.pi
 
@@ -169,13 +172,22 @@ class Plant:
         return inputs.piston_force_n + inputs.force_velocity_gradient_n_s_m * (v - inputs.force_velocity_m_s)
 
     def _piston_force_at(self, inputs: PlantInputs, t_in_step_s: float, v: float) -> float:
-        """Piston force at time ``t_in_step_s`` after the step's start (the force table,
-        interpolated, else the held force) plus the velocity correction."""
+        """Piston force at time ``t_in_step_s`` after the step's start plus the velocity
+        correction. Without a force table: the held force, corrected linearly (``_force``).
+        With one (multi-rate exchange): the table interpolated in time, corrected along the
+        orifice law, which makes the chamber pressure drops quadratic in the sleeve velocity
+        (F = F_stall - c v|v|, c fitted to the gradient at force_velocity_m_s): the linear
+        correction doubles the quasi-steady force rise when the sleeve stops on the ring over a
+        long exchange step (docs/SYNCHRONISER.md). Below ORIFICE_CORRECTION_MIN_VELOCITY_M_S
+        (laminar, near rest) it is linear."""
         table = inputs.force_table_n
         if not table:
             return self._force(inputs, v)
         f = interpolate_table(0.0, inputs.force_table_step_s, table, t_in_step_s)
-        return f + inputs.force_velocity_gradient_n_s_m * (v - inputs.force_velocity_m_s)
+        g, v_ref = inputs.force_velocity_gradient_n_s_m, inputs.force_velocity_m_s
+        if abs(v_ref) > ORIFICE_CORRECTION_MIN_VELOCITY_M_S:
+            return f + g * (v * abs(v) - v_ref * abs(v_ref)) / (2.0 * abs(v_ref))
+        return f + g * (v - v_ref)
 
     def _engine_torque_at(self, inputs: PlantInputs, engine_angle_rad: float) -> float:
         """Engine torque at the plant's engine angle ``engine_angle_rad`` in the table's
