@@ -11,6 +11,10 @@ step, filled exactly as ``dct_sim.cosim.simulate`` fills its rows (the DOF vecto
 header stamps: the integer nanoseconds of one step, / 1e9), which is how the masters compute
 t_k. A step that lacks one of the four messages ends the series there (a bag cut short).
 ``lockup_impulse_nm`` comes from PlantState when the message has that field, else it is 0.
+The in-step event fields and peaks (``dct_sim.cosim.STEP_FIELDS``) are rebuilt from
+PlantState's ``event_times_s``, ``event_kinds`` and ``step_peak_*`` with the same reduction as
+the monolith (``dct_sim.cosim.event_row``), so a bag's summary equals the monolith's; a bag
+without those fields gets them from the phase changes between steps (exchange-grid times).
 ROS-free (decodes with mcap_ros2 from the schemas in the bag).
 """
 from __future__ import annotations
@@ -128,7 +132,9 @@ def series_from_bag(path: str | os.PathLike, macro_step_s: float | None = None,
     angle_cols = [f"angle_{d}_rad" for d in names_open]
     speed_cols = [f"speed_{d}_rad_s" for d in names_open]
     has_impulse = hasattr(plant[0], "lockup_impulse_nm")
-    from dct_sim.cosim import open_vector
+    has_events = hasattr(plant[0], "event_kinds")
+    from dct_sim.cosim import EVENT_TIME_FIELDS, event_row, open_vector
+    phase_before = plant[0].phase
     for k in range(n):
         ps, eo, ao, cmd = plant[k], engine[k], actuator[k], command[k]
         row = series[k]
@@ -146,12 +152,41 @@ def series_from_bag(path: str | os.PathLike, macro_step_s: float | None = None,
         for i in range(len(names_open)):
             row[angle_cols[i]] = q[i]
             row[speed_cols[i]] = w[i]
+        # in-step events and peaks, reduced exactly as dct_sim.cosim.simulate does
+        if has_events:
+            times, kinds = list(ps.event_times_s), list(ps.event_kinds)
+            row["step_peak_sync_torque_nm"] = ps.step_peak_sync_torque_nm
+            row["step_peak_sleeve_force_n"] = ps.step_peak_sleeve_force_n
+        else:         # an older bag: the phase/stuck changes seen at the step's end only
+            times, kinds = _grid_events(k * h, plant[k - 1] if k else None, ps)
+            row["step_peak_sync_torque_nm"] = 0.0 if row["lockup_impulse_nm"] > 0 else \
+                abs(ps.sync_torque_nm)
+            row["step_peak_sleeve_force_n"] = ps.sleeve_force_n
+        fields = event_row(times, kinds, phase_before)
+        for name, value in zip(EVENT_TIME_FIELDS + ("ring_breakaways",), fields):
+            row[name] = value
+        phase_before = ps.phase
     if not with_info:
         return series
     info = {"run_id": run["run_id"], "engine": ENGINE_NAMES.get(int(engine[0].model), "?"),
             "macro_step_s": h, "steps": n, "truncated": run["truncated"],
             "runs": run["runs"]}
     return series, info
+
+
+def _grid_events(t_s: float, before, ps) -> tuple[list, list]:
+    """Events of a message without in-step events: the phase and stuck changes between the
+    previous state and this one, at this state's time."""
+    if before is None:
+        return [], []
+    times, kinds = [], []
+    if ps.phase != before.phase:
+        times.append(t_s)
+        kinds.append(int(ps.phase))
+    if bool(ps.cone_stuck) != bool(before.cone_stuck):
+        times.append(t_s)
+        kinds.append(8 if ps.cone_stuck else 9)
+    return times, kinds
 
 
 def _dtype():
