@@ -4,7 +4,7 @@
     .venv/bin/python tools/validate.py --stdout   # print instead
 
 Every number in the generated file comes from the runs this script makes; the co-simulation
-table (macro steps of the distributed run) is appended by tools/cosim_error_table.py.
+table (exchange steps, both engines) is appended by tools/cosim_error_table.py.
 """
 from __future__ import annotations
 
@@ -55,6 +55,11 @@ def eigen_section(cfg, out):
                   f"{np.median(errors) * 100:.2f} % (target: at least 11, median at most 3 %).\n\n")
 
 
+#: exchange step of the run whose rows the waveform checks (torque balance, indexing spectrum)
+#: read: the default exchange step's rows (1 ms apart) cannot show the 1.8 kHz indexing line
+WAVEFORM_EXCHANGE_S = 1e-4
+
+
 def run_pair(cfg):
     return {name: simulate(cfg, name) for name in ("mean", "harmonic")}
 
@@ -74,7 +79,12 @@ def timeline_section(cfg, results, out):
     sl = cfg.synchroniser.sleeve
     out.write("## 2. Engagement timeline (Figs. 6-11)\n\n")
     out.write("Command: `.venv/bin/dct-sim reference --engine mean --out out/mean` (and `--engine harmonic`); "
-              f"macro step {cfg.scenario.macro_step_s:g} s, plant sub-step {cfg.scenario.plant_max_sub_step_s:g} s.\n\n")
+              f"exchange step {cfg.scenario.exchange_step_s:g} s, plant sub-step "
+              f"{cfg.scenario.plant_max_sub_step_s:g} s ({cfg.scenario.plant_input_sub_step_s:g} s in quiet "
+              "phases while the engine torque varies); event times at the plant's sub-step resolution. "
+              "The waveform checks below (sleeve held, torque balance, indexing spectrum) read the rows of "
+              f"a run exchanging every {WAVEFORM_EXCHANGE_S:g} s (`--macro-step {WAVEFORM_EXCHANGE_S:g}`): "
+              "the default run's rows are one exchange step apart.\n\n")
     out.write("| event (ms) | " + " | ".join(results) + " | paper |\n|---|" + "---|" * (len(results) + 1) + "\n")
     paper = {"solenoid_on_s": "50", "ring_release_s": "~140"}
     ev = {name: events(r.series) for name, r in results.items()}
@@ -82,8 +92,8 @@ def timeline_section(cfg, results, out):
         out.write(f"| {key} | " + " | ".join(fmt_ms(ev[n][key]) for n in results) +
                   f" | {paper.get(key, '-')} |\n")
     out.write("\n")
-    m = results["mean"].series
-    e = ev["mean"]
+    m = simulate(cfg, "mean", WAVEFORM_EXCHANGE_S).series
+    e = events(m)
     checks = []
     initial = e["ring_contact_s"] - e["solenoid_on_s"]
     checks.append(("actuation at 50 ms (solenoid delay)", f"{e['solenoid_on_s'] * 1e3:.1f} ms",
@@ -182,23 +192,25 @@ def crank_phase_section(cfg, out, n=12):
               "the paper's Fig. 11; in the others the ripple can also speed the unblocking up.\n\n")
 
 
-def with_steps(cfg, macro, sub, hyd):
-    cfg = cfg.replace_scenario(macro_step_s=macro, plant_max_sub_step_s=sub)
+def with_steps(cfg, sub_input, sub, hyd):
+    cfg = cfg.replace_scenario(plant_input_sub_step_s=sub_input, plant_max_sub_step_s=sub)
     return dataclasses.replace(cfg, hydraulics=dataclasses.replace(cfg.hydraulics, sub_step_s=hyd))
 
 
 def convergence_section(cfg, out):
     out.write("## 4. Time-step convergence\n\n")
-    out.write("Every step halved together (macro step, plant sub-step, hydraulic sub-step); change of each "
+    out.write(f"Every internal step halved together (plant sub-step in quiet phases with varying inputs, "
+              f"plant sub-step, hydraulic sub-step) at the default exchange step "
+              f"({cfg.scenario.exchange_step_s:g} s; section 6 varies that one); change of each "
               "event time relative to the finer run. Target: below 1 % at the default steps.\n\n")
-    base = (cfg.scenario.macro_step_s, cfg.scenario.plant_max_sub_step_s, cfg.hydraulics.sub_step_s)
+    base = (cfg.scenario.plant_input_sub_step_s, cfg.scenario.plant_max_sub_step_s, cfg.hydraulics.sub_step_s)
     levels = [tuple(v * f for v in base) for f in (2.0, 1.0, 0.5, 0.25)]
     keys = [k for k in EVENT_KEYS if k != "solenoid_on_s"]
     for engine in ("mean", "harmonic"):
         ev = []
         for lv in levels:
             ev.append(events(simulate(with_steps(cfg, *lv), engine).series))
-        out.write(f"**{engine} engine**\n\n| steps (macro / plant / hydraulic, s) | " +
+        out.write(f"**{engine} engine**\n\n| steps (plant quiet / plant / hydraulic, s) | " +
                   " | ".join(keys) + " |\n|---|" + "---|" * len(keys) + "\n")
         for i, lv in enumerate(levels):
             cells = []
@@ -213,18 +225,20 @@ def convergence_section(cfg, out):
 
 
 def coupling_section(cfg, out):
-    out.write("## 5. Coupling the actuator: derivative vs zero-order hold\n\n")
+    out.write("## 5. Coupling the actuator: tables, derivative, zero-order hold\n\n")
     out.write("Monolithic master (`dct_sim.cosim.simulate`, which the lockstep nodes reproduce bit for "
-              "bit at the same macro step), mean engine. Error of each event time against a fine run "
-              "(macro step 1e-5 s), and RMS difference of the sleeve-displacement trace over the run. "
-              "`derivative`: the plant applies the actuator's force/velocity sensitivity inside the step "
-              "(the default); `zoh`: the piston force is held.\n\n")
+              "bit at the same exchange step and coupling), mean engine. Error of each event time "
+              "against a fine run (exchange step 1e-5 s), and RMS difference of the sleeve-displacement "
+              "trace over the run. `tables` (the default): the actuator's force predicted over the step "
+              "and the engine's torque over crank angle, with the force/velocity sensitivity; "
+              "`derivative`: force held, with the sensitivity (the scheme before the multi-rate exchange); "
+              "`zoh`: force held. Both engines and the steps up to 2 ms: section 6.\n\n")
     fine = simulate(cfg, "mean", 1e-5)
     keys = [k for k in EVENT_KEYS if k != "solenoid_on_s"]
     ev_fine = events(fine.series)
-    out.write("| macro step (s) | coupling | max event error (ms) | worst event | sleeve RMS (um) |\n|---|---|---|---|---|\n")
+    out.write("| exchange step (s) | coupling | max event error (ms) | worst event | sleeve RMS (um) |\n|---|---|---|---|---|\n")
     for h in (2e-5, 5e-5, 1e-4, 2e-4, 5e-4, 1e-3):
-        for coupling in ("derivative", "zoh"):
+        for coupling in ("tables", "derivative", "zoh"):
             r = simulate(cfg, "mean", h, coupling=coupling)
             ev = events(r.series)
             errs = {k: abs(ev[k] - ev_fine[k]) if ev[k] is not None and ev_fine[k] is not None else math.inf

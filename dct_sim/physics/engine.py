@@ -529,9 +529,22 @@ class HarmonicEngine:
         hi = crank_angle_rad + max(turn, 0.0)
         k0 = math.floor(lo * self._inv_step) - TABLE_MARGIN_STEPS
         k1 = math.ceil(hi * self._inv_step) + TABLE_MARGIN_STEPS
-        step = self.step_rad
-        table = tuple(self.torque(speed_rad_s, k * step, throttle) for k in range(k0, k1 + 1))
-        return k0 * step, step, table
+        # torque() at the grid nodes, with the speed and throttle terms evaluated once
+        j, fs = self.map.speed_weights(speed_rad_s)
+        t_u = self.map.torque_at(j, fs, throttle)
+        t_0 = self.map.torque_at(j, fs, 0.0)
+        u = 0.0 if throttle < 0.0 else 1.0 if throttle > 1.0 else throttle
+        p_ivc = self.p0 + self.dp * u
+        q = (t_u - t_0 - self.dp * u * self.mean_motored) / self.mean_heat
+        friction = self.p0 * self.mean_motored - t_0
+        w2 = speed_rad_s * speed_rad_s
+        n = self.n_steps
+        tm, tq, tb, ti = self._tm, self._tq, self._tb, self._ti
+        table = []
+        for k in range(k0, k1 + 1):
+            i = k % n
+            table.append(p_ivc * tm[i] + q * tq[i] + tb[i] + w2 * ti[i] - friction)
+        return k0 * self.step_rad, self.step_rad, tuple(table)
 
 
 def make_engine(params: EngineParams, model: str) -> MeanTorqueEngine | HarmonicEngine:
