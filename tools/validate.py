@@ -186,8 +186,14 @@ def crank_phase_section(cfg, out, n=12):
         out.write(f"| {math.degrees(phase):.0f} | {fmt_ms(e['sync_complete_s'])} | {fmt_ms(e['ring_release_s'])} | "
                   f"{(e['ring_release_s'] - e['sync_complete_s']) * 1e3:.1f} | {summ['stick_slip_episodes']} | "
                   f"{fmt_ms(e['lockup_s'])} |\n")
+    mean_ss = base["stick_slip_episodes"]
+    mean_text = "never with the mean engine" if mean_ss == 0 else (
+        f"{mean_ss} time(s) with the mean engine at this exchange step (a fall-back from unblocking "
+        "to blocking right after unblocking starts: with the mean engine it comes and goes with the "
+        "step size, see section 6, so it is a numerical sensitivity at the start of unblocking, not "
+        "the harmonic engine's stick-slip)")
     out.write(f"\nStick-slip before unblocking appears in {with_ss} of {n} phases with the harmonic "
-              f"engine and never with the mean engine. The shipped scenario uses "
+              f"engine and {mean_text}. The shipped scenario uses "
               f"{math.degrees(cfg.scenario.initial_crank_angle_rad):.0f} deg, one of the phases that show "
               "the paper's Fig. 11; in the others the ripple can also speed the unblocking up.\n\n")
 

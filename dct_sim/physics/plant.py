@@ -245,15 +245,18 @@ class Plant:
         return state, self._outputs(state, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
     def step(self, state: PlantState, inputs: PlantInputs, dt: float):
-        """Advance [t, t+dt] with the inputs held. Quiet phases (neutral with the sleeve held,
-        blocking, locked) take the whole step at once, which the exact discretisation allows;
-        if an event (slip zero crossing, breakaway, sleeve release) falls inside, the step is
-        redone in sub-steps of at most ``max_sub_step_s``."""
+        """Advance [t, t+dt]. Quiet phases (neutral with the sleeve held, blocking, locked) take
+        the whole step at once while the inputs are held, which the exact discretisation allows,
+        and sub-steps of at most ``input_sub_step_s`` while a torque/force table varies or the
+        cone is stuck; if an event (slip zero crossing, breakaway, sleeve release) falls inside,
+        the step is redone in sub-steps of at most ``max_sub_step_s``, which locates it to one
+        such sub-step (``PlantOutputs.event_times_s``)."""
         n_fine = max(1, math.ceil(dt / self.max_sub_step_s - 1e-9))
         if n_fine > 1 and self._quiet(state, inputs):
-            # held inputs: one step; varying tables: sub-steps of at most input_sub_step_s
+            # held inputs: one step; varying tables, or a stuck cone (breakaway and unblocking
+            # are decided at each sub-step's start): sub-steps of at most input_sub_step_s
             n_coarse = max(1, math.ceil(dt / self.input_sub_step_s - 1e-9)) \
-                if self._inputs_vary(inputs) else 1
+                if self._inputs_vary(inputs) or (state.phase == BLOCKING and state.cone_stuck) else 1
             if n_coarse < n_fine:
                 coarse = self._advance(state, inputs, dt, n_coarse)
                 if not coarse[1].event_kinds:          # no transition inside: accepted
