@@ -18,7 +18,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--config", default=None, metavar="FILE",
                         help="scenario file (default: config/scenario_paper.yaml)")
     parser.add_argument("--macro-step", type=float, default=None, metavar="S",
-                        help="coupling step in s (default: the scenario's macro_step_s)")
+                        help="exchange (coupling) step in s (default: the scenario's exchange_step_s)")
     parser.add_argument("--out", required=True, metavar="DIR", help="output directory")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
 
@@ -34,7 +34,7 @@ def write_result(result, out: Path) -> dict:
 
 def format_summary(summary: dict) -> str:
     lines = [f"engine {summary['engine']}, {summary['sim_time_s'] * 1e3:.1f} ms simulated in "
-             f"{summary['wall_time_s']:.2f} s wall (macro step {summary['macro_step_s']:g} s)"]
+             f"{summary['wall_time_s']:.2f} s wall (exchange step {summary['macro_step_s']:g} s)"]
     for key, value in summary["events"].items():
         shown = "never" if value is None else f"{value * 1e3:8.2f} ms"
         lines.append(f"  {key:22s} {shown}")

@@ -40,6 +40,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 DEFAULT_STEPS = (1e-4, 2e-4, 5e-4, 1e-3, 2e-3)
+CANDIDATES = (5e-4, 1e-3, 2e-3)     # issue 9: the default is the largest of these that meets the target
+PHASES = 12                         # crank phases at t = 0 over one firing interval (docs/VALIDATION.md §3)
 COUPLINGS = ("tables", "zoh", "derivative")
 TARGET_S = 0.3e-3          # issue 9: every event within 0.3 ms of the fine monolith
 
@@ -94,6 +96,8 @@ def main() -> int:
     ap.add_argument("--steps", type=float, nargs="+", default=list(DEFAULT_STEPS))
     ap.add_argument("--fine", type=float, default=1e-5)
     ap.add_argument("--engines", nargs="+", choices=("mean", "harmonic"), default=["mean", "harmonic"])
+    ap.add_argument("--no-phase-sweep", action="store_true",
+                    help="skip the harmonic engine's crank-phase sweep at the candidate steps")
     ap.add_argument("--distributed", action="store_true",
                     help="also `dct-sim run` each step and compare bit for bit (needs ROS)")
     args = ap.parse_args()
@@ -126,11 +130,25 @@ def main() -> int:
                             series.tobytes() == r.series.tobytes()
                 rows.append(row)
                 print(f"  {engine} H = {h:g} s done", file=sys.stderr, flush=True)
+    sweep = []
+    if not args.no_phase_sweep:
+        import math
+        for i in range(PHASES):
+            phase = i * math.pi / PHASES
+            c = config.replace_scenario(initial_crank_angle_rad=phase)
+            f_sum = simulate(c, "harmonic", args.fine).summary()
+            cells = [f_sum["stick_slip_episodes"]]
+            for h in CANDIDATES:
+                s = simulate(c, "harmonic", h).summary()
+                errs = event_errors(s["events"], f_sum["events"])
+                cells.append((max(errs.values()), s["stick_slip_episodes"]))
+            sweep.append((phase, cells))
+            print(f"  phase {math.degrees(phase):.0f} deg done", file=sys.stderr, flush=True)
     cmd = ".venv/bin/python tools/cosim_error_table.py" + (
         "" if list(args.steps) == list(DEFAULT_STEPS) else " --steps " + " ".join(f"{h:g}" for h in args.steps)) + (
         "" if args.fine == 1e-5 else f" --fine {args.fine:g}") + (
         "" if args.engines == ["mean", "harmonic"] else " --engines " + " ".join(args.engines)) + (
-        " --distributed" if args.distributed else "")
+        " --distributed" if args.distributed else "") + (" --no-phase-sweep" if args.no_phase_sweep else "")
     print(f"Command: `{cmd}` ({time.perf_counter() - t0:.0f} s on this machine). Reference: the "
           f"monolith at an exchange step of {args.fine:g} s (multi-rate tables); its stick-slip "
           "episodes / peak sync torque: " + ", ".join(
@@ -154,6 +172,20 @@ def main() -> int:
         if dist:
             cells.append("yes" if row.get("same") else "NO")
         print("| " + " | ".join(cells) + " |")
+    if sweep:
+        import math
+        print(f"\nHarmonic engine, crank phase at t = 0 swept over one firing interval (as in section 3), "
+              f"at the candidate exchange steps: max event error against the {args.fine:g} s monolith "
+              "of the same phase (ms) / stick-slip episodes (the fine run's in the second column).\n")
+        print("| crank phase (deg) | fine: stick-slip | " + " | ".join(f"{h:g} s" for h in CANDIDATES) + " |")
+        print("|---|---|" + "---|" * len(CANDIDATES))
+        for phase, cells in sweep:
+            print(f"| {math.degrees(phase):.0f} | {cells[0]} | " +
+                  " | ".join(f"{fmt(e, 1e-3)} / {ss}" for e, ss in cells[1:]) + " |")
+        within = [sum(cells[1 + j][0] <= TARGET_S for _, cells in sweep) for j in range(len(CANDIDATES))]
+        same = [sum(cells[1 + j][1] == cells[0] for _, cells in sweep) for j in range(len(CANDIDATES))]
+        print("| within target / same stick-slip | | " + " | ".join(
+            f"{w} of {len(sweep)} / {m} of {len(sweep)}" for w, m in zip(within, same)) + " |")
     keys = list(per_event[0][3])
     print("\nPer event: |t - t_fine| (ms); `derivative` is the scheme before the tables (torque and "
           "force held, force corrected with the sensitivity).\n")
