@@ -291,3 +291,21 @@ def test_bag_series_rebuilds_the_same_summary(tmp_path, cfg, runs):
     b = summarise(s, "harmonic", h, 0.0)
     assert a == b
     assert a["stick_slip_episodes"] >= 2
+
+
+def test_ros_parameter_old_name_sets_the_exchange_step():
+    """`-p scenario.macro_step_s:=...` (what dct-sim run passes today) still sets the step."""
+    rclpy = pytest.importorskip("rclpy")
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from dct_sim.ros_params import declare_config
+    rclpy.init()
+    try:
+        node = Node("multirate_alias_check",
+                    parameter_overrides=[Parameter("scenario.macro_step_s", value=5e-4)])
+        try:
+            assert declare_config(node, ("scenario",)).scenario.exchange_step_s == 5e-4
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.shutdown()
