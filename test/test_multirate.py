@@ -230,20 +230,19 @@ def test_series_rows_carry_the_in_step_events(runs):
                   + np.where(s["lockup_impulse_nm"] > 0, -1e9, 0))
 
 
-def test_bag_series_rebuilds_the_same_summary(tmp_path, cfg, runs):
-    """A bag of PlantState messages with the in-step fields (what the nodes will publish)
-    gives, through series_from_bag, the monolith's summary."""
+def write_bag(r, path, cfg):
+    """A bag of the four lockstep topics with the values of monolith run ``r`` (PlantState with
+    the in-step events and peaks, as the nodes will publish them)."""
     from dct_sim import topics as T
-    from dct_sim.bags.series import series_from_bag
     from dct_sim.bags.synthetic import make, typestore
     from dct_sim.bags.writer import BagWriter
-    r = runs[("harmonic", 1e-3, "tables")]
     s, h = r.series, r.exchange_step_s
     store = typestore()
     ty = store.types
-    w = BagWriter(tmp_path / "bag")
+    w = BagWriter(path)
     ids = {t: w.add_topic(t, T.TOPIC_TYPES[t], [T.qos_spec(t)]) for t in T.LOCKSTEP_DATA_TOPICS}
     names = pt.DOF_NAMES_OPEN
+    model = 1 if r.engine == "harmonic" else 0
     for k in range(len(s)):
         row = s[k]
         ns = int(round(k * h * 1e9))
@@ -269,7 +268,7 @@ def test_bag_series_rebuilds_the_same_summary(tmp_path, cfg, runs):
                                 locked=locked, engine_crank_angle_rad=row["crank_angle_rad"],
                                 event_times_s=np.ascontiguousarray(ev["time_s"]),
                                 event_kinds=np.ascontiguousarray(ev["kind"])),
-            T.ENGINE_OUTPUT: make(T.TOPIC_TYPES[T.ENGINE_OUTPUT], **common, model=1,
+            T.ENGINE_OUTPUT: make(T.TOPIC_TYPES[T.ENGINE_OUTPUT], **common, model=model,
                                   torque_nm=row["engine_torque_nm"], throttle=0.5,
                                   crank_angle_rad=row["crank_angle_rad"],
                                   speed_rad_s=row["engine_speed_rad_s"]),
@@ -286,11 +285,21 @@ def test_bag_series_rebuilds_the_same_summary(tmp_path, cfg, runs):
         for topic, msg in msgs.items():
             w.write(ids[topic], ns, bytes(store.serialize_cdr(msg, T.TOPIC_TYPES[topic])))
     w.close()
+
+
+def test_bag_series_rebuilds_the_same_summary(tmp_path, cfg, runs):
+    """A bag of PlantState messages with the in-step fields (what the nodes will publish)
+    gives, through series_from_bag, the monolith's summary."""
+    from dct_sim.bags.series import series_from_bag
+    r = runs[("harmonic", 1e-3, "tables")]
+    write_bag(r, tmp_path / "bag", cfg)
+    h = r.exchange_step_s
     got = series_from_bag(tmp_path / "bag", macro_step_s=h)
     a = summarise(got, "harmonic", h, 0.0)
-    b = summarise(s, "harmonic", h, 0.0)
+    b = summarise(r.series, "harmonic", h, 0.0)
     assert a == b
     assert a["stick_slip_episodes"] >= 2
+    assert a["events"]["lockup_s"] is not None
 
 
 def test_ros_parameter_old_name_sets_the_exchange_step():
