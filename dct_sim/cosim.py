@@ -159,10 +159,7 @@ def simulate(config: SimConfig, engine_model: str | None = None, macro_step_s: f
     sc = config.scenario
     engine_model = engine_model or sc.engine_model
     h = macro_step_s or sc.exchange_step_s
-    if sc.plant_max_sub_step_s > h:
-        config = config.replace_scenario(plant_max_sub_step_s=h)
-    if config.scenario.plant_input_sub_step_s > h:
-        config = config.replace_scenario(plant_input_sub_step_s=h)
+    config = plant_config(config, h)
     h_table = h if use_tables else 0.0       # the subsystems make tables for this horizon
     plant, actuator = Plant(config), Actuator(config.hydraulics)
     engine, tcu = make_engine(config.engine, engine_model), ReferenceTcu(tcu_params(config))
@@ -215,6 +212,17 @@ def simulate(config: SimConfig, engine_model: str | None = None, macro_step_s: f
     wall = time.perf_counter() - wall0
     return Result(engine_model, h, wall, np.array(rows, dtype=SERIES_DTYPE),
                   np.array(ev_rows, dtype=EVENT_DTYPE), coupling)
+
+
+def plant_config(config: SimConfig, exchange_step_s: float) -> SimConfig:
+    """The configuration the plant runs with at an exchange step: its internal steps at most
+    the exchange step (the monolith and the plant node both build the plant from this)."""
+    h = exchange_step_s
+    if config.scenario.plant_max_sub_step_s > h:
+        config = config.replace_scenario(plant_max_sub_step_s=h)
+    if config.scenario.plant_input_sub_step_s > h:
+        config = config.replace_scenario(plant_input_sub_step_s=h)
+    return config
 
 
 def plant_inputs(e_out, a_out, use_gradient: bool = True) -> PlantInputs:

@@ -302,9 +302,7 @@ def run(args) -> int:
         rosenv.node_executable(node, env)           # one line if something is not installed
 
     cfg = [f"config_file:={config_path or ''}"] if config_path else []
-    step = [f"scenario.macro_step_s:={h!r}"]
-    if sc.plant_max_sub_step_s > h:
-        step.append(f"scenario.plant_max_sub_step_s:={h!r}")
+    step = [f"scenario.exchange_step_s:={h!r}"]
     plan = {
         "engine": cfg + [f"scenario.engine_model:={engine}"],
         "actuator": cfg,

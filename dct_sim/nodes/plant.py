@@ -69,16 +69,16 @@ class PlantNode(LockstepNode):
                                  T.qos_for(T.LOCKSTEP_ACK))
         self._send = self.add_output(PlantState, T.PLANT_STATE)
         self._codec = codec(PlantState)
-        self.model = self._plant(self.config.scenario.macro_step_s)   # built now, not at start
+        self.model = self._plant(self.config.scenario.exchange_step_s)   # built now, not at start
         self.reset()
 
     def _plant(self, h: float):
-        """The plant for exchange step h (cached): internal step min(plant_max_sub_step_s, h)."""
+        """The plant for exchange step h (cached), built as the monolith builds it."""
         plant = self._plants.get(h)
         if plant is None:
+            from dct_sim.cosim import plant_config
             from dct_sim.physics.plant import Plant
-            sub = min(self.config.scenario.plant_max_sub_step_s, h)
-            plant = self._plants[h] = Plant(self.config, max_sub_step_s=sub)
+            plant = self._plants[h] = Plant(plant_config(self.config, h))
         return plant
 
     def reset(self) -> None:
