@@ -20,8 +20,8 @@ from test_nodes_support import (PARTICIPANTS, RATE, participants_param, run_cloc
 
 pytest.importorskip("dct_interfaces.msg", reason="dct_interfaces not built (run ./setup.sh)")
 
-H = 1e-3                     # coupling step of the short runs (the scenario still locks up)
-SHORT = (f"scenario.macro_step_s:={H}",)
+H = 2e-4                     # exchange step of the short runs (not the 1 ms default)
+SHORT = (f"scenario.exchange_step_s:={H}", "scenario.end_after_lockup_s:=0.005")
 
 
 @pytest.fixture(scope="module")
@@ -57,9 +57,10 @@ def test_distributed_equals_monolithic_bit_for_bit(nodes, module_procs, tmp_path
     (series, info), out = recorded_run(module_procs, tmp_path, "dist_default")
     assert_alive(nodes)
     mono = simulate(load_config()).series
-    assert info["macro_step_s"] == load_config().scenario.macro_step_s
+    assert info["macro_step_s"] == load_config().scenario.exchange_step_s
     assert len(series) == len(mono), out
-    differ = [n for n in mono.dtype.names if not np.array_equal(series[n], mono[n])]
+    differ = [n for n in mono.dtype.names
+              if not np.array_equal(series[n], mono[n], equal_nan=series[n].dtype.kind == "f")]
     assert not differ, f"fields differing from the monolithic run: {differ}"
     s_d = summarise(series, "mean", info["macro_step_s"], 0.0)
     s_m = summarise(mono, "mean", info["macro_step_s"], 0.0)
@@ -72,7 +73,7 @@ def test_two_runs_identical_and_nodes_serve_the_next_run(nodes, module_procs, tm
     (b, _), _ = recorded_run(module_procs, tmp_path, "run_b", *SHORT)
     assert_alive(nodes)
     assert a.tobytes() == b.tobytes()
-    mono = simulate(load_config(), macro_step_s=H).series
+    mono = simulate(load_config().replace_scenario(end_after_lockup_s=0.005), macro_step_s=H).series
     assert a.tobytes() == mono.tobytes()
 
 
@@ -95,14 +96,15 @@ def test_missing_participant_is_named(nodes, module_procs):
     assert no_traceback([out, err])
 
 
-def test_realtime_short_run_reports_overruns(nodes, module_procs):
+def test_realtime_short_run_reports_late_periods(nodes, module_procs):
     code, out, err = run_clock(module_procs, participants_param(PARTICIPANTS), "realtime:=true",
-                               *SHORT, "scenario.end_time_s:=0.06")
+                               "scenario.exchange_step_s:=0.001", "scenario.end_time_s:=0.3")
     assert code == 0, out + err
     m = RATE.search(out)
     assert m and m.group(4) is not None, out
-    steps, wall, overruns = int(m.group(1)), float(m.group(2)), int(m.group(4))
-    assert steps == 61
-    assert wall >= 0.059                              # paced at wall time
-    assert 0 <= overruns <= steps
-    print(f"real time, 1 kHz, {steps} steps: {overruns} overruns, wall {wall:.3f} s")
+    steps, wall, late = int(m.group(1)), float(m.group(2)), int(m.group(4))
+    n = len(simulate(load_config(), macro_step_s=0.001).series)   # lockup ends it
+    assert steps == n
+    assert wall >= (n - 1) * 0.001                    # paced at wall time, never ahead of it
+    assert 0 <= late <= steps
+    print(f"real time, 1 kHz, {steps} steps: {late} late periods, wall {wall:.3f} s")

@@ -37,6 +37,7 @@ from typing import Callable
 
 HOT_TIMEOUT_S = 0.02      # a hot wait that long with nothing: wait on everything once
 IDLE_WAIT_S = 0.2
+MATCH_TIMEOUT_S = 3.0     # at the start of a run, for the readers of our outputs to match
 DISCOVERY_RANGE_VAR = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 
 ROLES = ("engine", "actuator", "plant", "tcu", "recorder")
@@ -414,7 +415,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
             self._start_run(P.RunSpec(msg.run_id, msg.macro_step_s, msg.end_time_s,
                                       msg.end_after_lockup_s, tuple(msg.roster), msg.realtime))
         elif cmd == P.RESEND and msg.run_id == self.run_id:
-            for publish, data in self._outputs:
+            for publish, data, *_ in self._outputs:
                 if data is not None:
                     publish(data)
         elif cmd == P.STOP and msg.run_id == self.run_id and self.running:
@@ -425,6 +426,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         self.h, self.k, self.t_k, self.completed, self.rejected = spec.exchange_step_s, 0, 0.0, -1, 0
         for out in self._outputs:
             out[1] = None
+        self._await_readers(spec)
         self.flow.reset(spec.run_id, self.inputs_for(spec))
         self.reset()
         early = self._prestart.pop(spec.run_id, [])
@@ -436,6 +438,20 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
                 if why is not None:
                     self.reject(topic, why)
         self._maybe_compute()
+
+    def _await_readers(self, spec, timeout_s: float = MATCH_TIMEOUT_S) -> None:
+        """Until every output has matched the roster's readers of it (``protocol.consumers``),
+        or ``timeout_s`` (then RESEND covers a late reader)."""
+        deadline = time.monotonic() + timeout_s
+        for _, _, pub, topic in self._outputs:
+            want = self.P.consumers(topic, spec.roster)
+            while pub.get_subscription_count() < want:
+                if time.monotonic() > deadline:
+                    self.get_logger().warning(
+                        f"{topic}: {pub.get_subscription_count()} of {want} readers matched "
+                        f"after {timeout_s:g} s; starting anyway")
+                    return
+                time.sleep(0.005)
 
     def inputs_for(self, spec) -> tuple[str, ...]:
         """Inputs this participant waits for in the run (default: the protocol's rule)."""
@@ -476,7 +492,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         """A raw publisher; returns ``send(bytes)``, which publishes and keeps the bytes for a
         RESEND."""
         pub = self.create_publisher(msg_type, topic, self._topics.qos_for(topic))
-        slot = [pub.handle.publish_raw, None]
+        slot = [pub.handle.publish_raw, None, pub, topic]
         self._outputs.append(slot)
         publish = slot[0]
 

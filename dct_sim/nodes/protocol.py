@@ -14,6 +14,9 @@ START tick). Every participant computes step k as soon as it holds every input s
 * The plant publishes PlantState(0) when the run starts. ``PlantState(k).final`` (the run's end
   condition, ``dct_sim.cosim.RunClock``, from the START tick) marks the last step: the others
   compute step k as usual, acknowledge it (LockstepAck ACK, step k) and the run is over.
+* Start: before its first message of a run, a participant waits until each of its publishers has
+  matched every roster member that reads it (:func:`consumers`); what still goes missing (a
+  reader that restarted) comes back with RESEND.
 * Flow control: the recorder reports PROGRESS p = every step <= p is held completely; the plant
   never runs more than :data:`FLOW_WINDOW` steps ahead of it, so no publisher's history (depth
   100) ever drops a message the recorder has not taken. Lossless by construction.
@@ -77,6 +80,14 @@ def inputs_of(role: str, tcu_lockstep: bool = True) -> tuple[str, ...]:
     if role == "recorder":
         return DATA_TOPICS if tcu_lockstep else (PLANT_STATE, ENGINE_OUTPUT, ACTUATOR_OUTPUT)
     return (PLANT_STATE,)                    # a foreign lockstep participant: a controller
+
+
+def consumers(topic: str, roster: tuple[str, ...]) -> int:
+    """How many roster members take ``topic`` as an input: a publisher waits until it has
+    matched that many readers before the run's first message on it (a reader that matches
+    later would miss it: the data topics are volatile)."""
+    tcu = "tcu" in roster
+    return sum(1 for role in roster if topic in inputs_of(role, tcu))
 
 
 def end_step(exchange_step_s: float, end_time_s: float) -> int:
