@@ -214,11 +214,11 @@ def _progress(watcher: StatusWatcher, n_max: int, h: float) -> str | None:
     rate = ""
     if watcher.first_running is not None:
         t0, k0 = watcher.first_running
-        dt = time.monotonic() - t0
+        dt = (watcher.end_wall or time.monotonic()) - t0
         if dt > 0 and m.step > k0:
             rate = f"{(m.step - k0) / dt:7.0f} steps/s"
     phase = PHASES[m.phase] if m.phase < len(PHASES) else str(m.phase)
-    extra = f"  overruns {m.overruns}" if m.overruns else ""
+    extra = f"  late periods {m.late_periods}" if m.late_periods else ""
     return (f"  t = {m.sim_time_s * 1e3:7.1f} ms  ({min(m.step / max(n_max, 1), 1) * 100:5.1f} %)"
             f"  {rate}  phase {phase}{extra}")
 
@@ -384,6 +384,10 @@ def run(args) -> int:
                                        0.5)         # sim_clock's last status may be in flight
         while watcher.final is None and time.monotonic() < deadline:
             watcher.spin(0.02)
+        if not args.quiet and watcher.final is not None:
+            line = _progress(watcher, n_max, h)      # the last one: a short run has no other
+            if line:
+                print(line, file=sys.stderr, flush=True)
         codes = nodes.poll()
         nodes.stop()
         timeline.mark("bag closed, nodes stopped")

@@ -1,5 +1,5 @@
-"""A participant killed mid-run (SIGKILL): sim_clock fails the run within ack_timeout_s, naming
-the dead node and the step, and tells the live-but-waiting ones apart (their JOIN heartbeat)."""
+"""A participant killed mid-run (SIGKILL): sim_clock fails the run within heartbeat_timeout_s,
+naming the dead node and the step it was on; the live ones, which only wait, are not blamed."""
 from __future__ import annotations
 
 import signal
@@ -22,7 +22,8 @@ def test_dead_participant_is_named(procs, ros_observer):
                                                 T.qos_for(T.RUN_STATUS))
     try:
         clock = start_node(procs, "sim_clock", participants_param(PARTICIPANTS),
-                           "ack_timeout_s:=1.0")
+                           "heartbeat_timeout_s:=1.0", "scenario.exchange_step_s:=0.0001",
+                           "scenario.end_time_s:=5.0", "scenario.end_after_lockup_s:=5.0")
         assert ros_observer.spin_until(
             lambda: any(s.state == RunStatus.STATE_RUNNING for s in states), 60), clock.describe()
         time.sleep(0.5)
@@ -36,12 +37,10 @@ def test_dead_participant_is_named(procs, ros_observer):
         ros_observer.node.destroy_subscription(sub)
     failed = [s for s in states if s.state == RunStatus.STATE_FAILED][-1]
     assert detected < 2.0, f"failure noticed after {detected:.2f} s"
-    assert "actuator (no acknowledgement or heartbeat" in failed.reason, failed.reason
+    assert "actuator (no heartbeat for" in failed.reason, failed.reason
     assert f"step {failed.step}" in failed.reason
-    # the plant waits for the dead actuator's output (unless the actuator died between its
-    # output and its ack): if named, then as alive
-    assert "plant" not in failed.reason or "plant (alive, waiting for its inputs)" in \
-        failed.reason, failed.reason
+    for name in ("engine", "plant", "tcu"):          # alive, only waiting: never blamed
+        assert f"{name} (" not in failed.reason, failed.reason
     assert failed.reason in clock.stderr()
     for name in ("engine", "plant", "tcu"):
         assert nodes[name].running(), nodes[name].describe()    # they wait for the next run

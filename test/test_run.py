@@ -19,10 +19,14 @@ from test_nodes_support import wait_until
 pytest.importorskip("dct_interfaces.msg", reason="dct_interfaces not built (run ./setup.sh)")
 
 DCT_SIM = str(VENV_BIN / "dct-sim")
+SOAK = Path(__file__).resolve().parents[1] / "config" / "scenario_soak.yaml"   # a 10 s run
+
+
+RUN_ONLY = ("wall_time_s", "tcu")     # what only a distributed run says (timing, who drove it)
 
 
 def without_wall(summary: dict) -> dict:
-    return {k: v for k, v in summary.items() if k != "wall_time_s"}
+    return {k: v for k, v in summary.items() if k not in RUN_ONLY}
 
 
 def test_run_default_scenario_matches_reference(procs, tmp_path):
@@ -35,7 +39,7 @@ def test_run_default_scenario_matches_reference(procs, tmp_path):
     assert "steps/s" in child.stderr() and "phase" in child.stderr()      # progress lines
     got = json.loads(summary.read_text())
     ref = simulate(load_config()).summary()
-    assert set(got) == set(ref)
+    assert set(got) == set(ref) | {"tcu"} and got["tcu"] == "tcu (lockstep)"
     assert without_wall(got) == json.loads(json.dumps(without_wall(ref)))
     assert "lockup_s" in child.stdout() and (out / "metadata.yaml").is_file()
     assert no_traceback([child.stdout(), child.stderr()])
@@ -43,12 +47,12 @@ def test_run_default_scenario_matches_reference(procs, tmp_path):
 
 def test_run_harmonic_engine(procs, tmp_path):
     summary = tmp_path / "harmonic.json"
-    child = procs.start([DCT_SIM, "run", "--engine", "harmonic", "--macro-step", "0.001",
+    child = procs.start([DCT_SIM, "run", "--engine", "harmonic", "--exchange-step", "0.0005",
                          "--out", str(tmp_path / "h"), "--summary-json", str(summary), "--quiet"],
                         name="dct-sim-run")
     assert child.wait(240) == 0, child.describe()
     got = json.loads(summary.read_text())
-    ref = simulate(load_config(), "harmonic", 0.001).summary()
+    ref = simulate(load_config(), "harmonic", 0.0005).summary()
     assert got["engine"] == "harmonic"
     assert without_wall(got) == json.loads(json.dumps(without_wall(ref)))
 
@@ -86,7 +90,8 @@ def _alive(pid: int) -> bool:
 @pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_interrupt_stops_every_child(procs, tmp_path, sig, code):
     out = tmp_path / "interrupted"
-    child = procs.start([DCT_SIM, "run", "--out", str(out)], name="dct-sim-run")
+    child = procs.start([DCT_SIM, "run", "--config", str(SOAK), "--out", str(out)],
+                        name="dct-sim-run")
     assert wait_until(lambda: "steps/s" in child.stderr() or not child.running(), 120), \
         child.describe()
     assert child.running(), child.describe()
@@ -116,7 +121,8 @@ def test_interrupt_stops_every_child(procs, tmp_path, sig, code):
 
 def test_dead_node_reported_in_one_line(procs, tmp_path):
     out = tmp_path / "dead"
-    child = procs.start([DCT_SIM, "run", "--out", str(out)], name="dct-sim-run")
+    child = procs.start([DCT_SIM, "run", "--config", str(SOAK), "--out", str(out)],
+                        name="dct-sim-run")
     assert wait_until(lambda: "steps/s" in child.stderr() or not child.running(), 120), \
         child.describe()
     plant = [k for k in _children_of(child.pid)

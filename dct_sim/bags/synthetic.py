@@ -238,10 +238,11 @@ def write_synthetic_bag(path, spec: SyntheticSpec | None = None, compression: st
 def publish_main(argv: list[str] | None = None) -> int:
     """``python -m dct_sim.bags.synthetic publish ...``: publish a synthetic run over ROS.
 
-    With ``--lockstep`` it acts as the lockstep master: waits for a JOIN from each
-    ``--participant``, then for every step publishes /clock and the tick, the step's four data
-    messages (serialized), and waits for every participant's ACK before the next step; the last
-    tick has ``final`` set; then RunStatus DONE. Without ``--lockstep`` it publishes at
+    With ``--lockstep`` it acts as master and every data publisher of the data-driven lockstep
+    (``dct_sim.nodes.protocol``): waits for a JOIN from each ``--participant``, sends START, then
+    publishes each step's four data messages (serialized), never more than
+    ``protocol.FLOW_WINDOW`` steps ahead of the slowest participant's PROGRESS (or heartbeat),
+    waits until every participant holds the last step, then RunStatus DONE. Without ``--lockstep`` it publishes at
     ``--rate`` messages/s. Writes what it published (counts per topic, timings) as JSON to
     ``--report``.
     """
@@ -293,11 +294,14 @@ def publish_main(argv: list[str] | None = None) -> int:
 
     from dct_interfaces.msg import LockstepAck
 
+    from dct_sim.nodes import protocol as P
+
     def on_ack(msg):
-        if msg.kind == 0:
+        if msg.kind == P.JOIN:
             joined.add(msg.participant)
-        elif msg.kind == 1 and msg.run_id == args.run_id:
-            acked[msg.participant] = max(acked.get(msg.participant, -1), int(msg.step))
+        elif msg.run_id == args.run_id and msg.kind in (P.ACK, P.PROGRESS, P.HEARTBEAT):
+            done = int(msg.step) - (1 if msg.kind == P.HEARTBEAT else 0)
+            acked[msg.participant] = max(acked.get(msg.participant, -1), done)
 
     node.create_subscription(LockstepAck, T.LOCKSTEP_ACK, on_ack, T.qos_for(T.LOCKSTEP_ACK))
     ex = SingleThreadedExecutor()
@@ -344,24 +348,29 @@ def publish_main(argv: list[str] | None = None) -> int:
             clk.clock.sec, clk.clock.nanosec = divmod(ns, 1_000_000_000)
             clock_pub.publish(clk)
             report["published"][T.CLOCK] += 1
-            if args.lockstep:
+            if args.lockstep and k == 0:
                 tick = LockstepTick()
-                tick.header.stamp = clk.clock
-                tick.run_id = args.run_id
-                tick.step = k
-                tick.macro_step_s = args.dt
-                tick.final = final
+                tick.run_id, tick.step, tick.macro_step_s = args.run_id, 0, args.dt
+                tick.end_time_s, tick.end_after_lockup_s = args.steps * args.dt, 1.0
+                tick.command, tick.roster = P.START, sorted(want)
                 tick_pub.publish(tick)
+            if args.lockstep:                      # flow control: the recorder's PROGRESS
+                step_deadline = time.monotonic() + args.step_timeout
+                while any(acked.get(p, -1) < k - P.FLOW_WINDOW for p in want):
+                    ex.spin_once(timeout_sec=0.01)
+                    if time.monotonic() > step_deadline or stop["sig"] is not None:
+                        raise SystemExit(f"step {k}: no progress from "
+                                         f"{sorted(p for p in want if acked.get(p, -1) < k - P.FLOW_WINDOW)}")
             for t in data_topics:
                 pubs[t].publish(msgs[t])
                 report["published"][t] += 1
             report["steps"] = k + 1
-            if args.lockstep:
+            if args.lockstep and final:
                 step_deadline = time.monotonic() + args.step_timeout
                 while any(acked.get(p, -1) < k for p in want):
                     ex.spin_once(timeout_sec=0.01)
                     if time.monotonic() > step_deadline or stop["sig"] is not None:
-                        raise SystemExit(f"step {k}: no ack from "
+                        raise SystemExit(f"step {k}: not held by "
                                          f"{sorted(p for p in want if acked.get(p, -1) < k)}")
             elif period:
                 # pace without spinning: the recorder shares the machine's cores
