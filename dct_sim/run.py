@@ -34,6 +34,7 @@ from dct_sim.cli import UserError  # noqa: E402
 PARTICIPANTS = ("engine", "actuator", "plant", "tcu", "recorder")
 STOP_GRACE_S = 2.0
 MASTER_SILENCE_S = 4.0          # sim_clock publishes its status every 0.5 s
+DEAD_GRACE_S = 1.0              # a child exited: sim_clock (watching its pid) ends the run
 PHASES = ("neutral", "detent", "free_fly_ring", "blocking", "unblocking", "free_fly_hub",
           "indexing", "locked")
 
@@ -328,6 +329,9 @@ def run(args) -> int:
     timeline.mark("domain choice")
     try:
         for name, params in plan.items():
+            if name == "sim_clock":                  # it watches the participants' processes
+                params = params + ["participant_pids:=[" + ",".join(
+                    f"{n}={p.pid}" for n, p in nodes.children.items()) + "]"]
             nodes.start(name, _argv(name, env, params))
         timeline.mark("node processes started")
         watcher = StatusWatcher()
@@ -336,6 +340,7 @@ def run(args) -> int:
         n_max = RunClock(config, h).n_max
         last_line = 0.0
         failure = None
+        died_at = None
         waited_tcu = False
         while True:
             watcher.spin(0.05)
@@ -343,8 +348,10 @@ def run(args) -> int:
             if "sim_clock" in codes:
                 break
             dead = {n: c for n, c in codes.items() if n != "recorder" or c != 0}
-            if dead:                                # learnt from its exit, at once
-                failure = _child_failure(dead, watcher)
+            if dead and died_at is None:
+                died_at = time.monotonic()           # sim_clock sees it too, names it and ends
+            if dead and time.monotonic() - died_at > DEAD_GRACE_S:
+                failure = _child_failure(dead, watcher)    # it did not: say it ourselves
                 break
             now = time.monotonic()
             hung = watcher.master_silent(now)
@@ -501,6 +508,12 @@ def _report(args, nodes, codes, status, out, engine, h, wall, summary_path, log_
     if failure is not None:
         bag = f"bag {out}" if out.exists() else f"bag {out} (not written)"
         print(f"dct-sim run: failed: {failure}; {bag}; node logs in {log_dir}", file=sys.stderr)
+        return 1
+    if not failed and codes.get("sim_clock") == 0 and (
+            status is None or status.state != status.STATE_DONE):
+        failure = "sim_clock exited without finishing a run (see its log)"
+        print(f"dct-sim run: failed: {failure}; bag {out}; node logs in {log_dir}",
+              file=sys.stderr)
         return 1
     if failed or codes.get("sim_clock") is None:
         reason = status.reason if status is not None and status.reason else ""

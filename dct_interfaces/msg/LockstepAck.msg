@@ -23,4 +23,6 @@ float64 lateness_p50_s
 float64 lateness_p99_s
 float64 lateness_max_s
 uint8 phase                   # the plant: synchroniser phase (PlantState.PHASE_*) at its last step
-string note                   # the plant's final ACK: why the run ended (end time, after lockup)
+string note                   # JOIN: a random token of the process (the roster names it); the plant's final ACK: why the run ended
+uint64 foreign_messages       # messages of this run from publishers outside the roster, dropped
+string foreign_publisher      # the last such publisher: "node (topic)", or its GUID if not in the graph

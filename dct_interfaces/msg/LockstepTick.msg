@@ -16,3 +16,7 @@ uint8 COMMAND_STOP = 2        # end the run now (failure or interruption; reason
 uint8 command
 bool realtime                 # pace the exchange steps on the wall clock (HIL)
 string[] roster               # participants of the run (node role names)
+# The roster's identities, parallel to `roster`: "<publisher GUID prefix, 24 hex digits>/<token>"
+# of the process that joined under that name (its JOIN's publisher and `note`). Inputs, heartbeats
+# and statuses of the run are taken only from these processes (docs/RELIABILITY.md, "Roster").
+string[] roster_ids

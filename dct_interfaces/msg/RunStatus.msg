@@ -21,3 +21,5 @@ float64 lateness_p50_s
 float64 lateness_p99_s
 float64 lateness_max_s
 string tcu                    # who drove the run: our `tcu`, a foreign lockstep TCU, or free-running
+uint64 foreign_messages       # messages from publishers outside the roster, dropped (all participants)
+string[] foreign_publishers   # who sent them: "node (topic)"

@@ -59,9 +59,9 @@ class ActuatorNode(LockstepNode):
             return None
         return super().value_problem(topic, fields)
 
-    def _on_raw(self, topic: str, data) -> None:
+    def _on_raw(self, topic: str, data, info=None) -> None:
         if topic != self._cmd_topic:
-            return super()._on_raw(topic, data)
+            return super()._on_raw(topic, data, info)
         c = self._decoders[topic][0]
         try:
             fields = c.decode_fixed(data)
@@ -69,7 +69,7 @@ class ActuatorNode(LockstepNode):
             self.reject(topic, f"malformed message ({err})")
             return
         if fields[1] != 0:
-            return super()._on_raw(topic, data)   # a lockstep command (run_id, step)
+            return super()._on_raw(topic, data, info)   # a lockstep command (run_id, step)
         why = self.value_problem(topic, fields)
         if why is None and self.latest_command is not None and fields[0] < self.latest_command[0]:
             why = (f"stamp {fields[0] * 1e-9:.9g} s goes backwards "

@@ -185,9 +185,14 @@ def main_entry(factory: Callable, argv: list[str] | None = None, name: str = "",
     node = None
     code = 0
     try:
-        rclpy.init(args=sys.argv if argv is None else argv,
-                   signal_handler_options=SignalHandlerOptions.NO if own_signals
-                   else SignalHandlerOptions.ALL)
+        try:
+            rclpy.init(args=sys.argv if argv is None else argv,
+                       signal_handler_options=SignalHandlerOptions.NO if own_signals
+                       else SignalHandlerOptions.ALL)
+        except Exception as err:  # noqa: BLE001 - rcl could not parse the command line
+            print(f"{label}: error: bad ROS arguments ({str(err).splitlines()[0]}); see "
+                  "--ros-args -p name:=value", file=sys.stderr, flush=True)
+            return 2
         node = factory()
         label = node.get_name()
         code = node.spin() or 0
@@ -289,11 +294,17 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         self._ack_lock = threading.Lock()
         self._ack_pub = self.create_publisher(LockstepAck, topics.LOCKSTEP_ACK,
                                               topics.qos_for(topics.LOCKSTEP_ACK))
-        self._tick_sub = self.create_subscription(LockstepTick, topics.LOCKSTEP_TICK,
-                                                  self._on_tick,
-                                                  topics.qos_for(topics.LOCKSTEP_TICK))
-        self.create_subscription(RunStatus, topics.RUN_STATUS, self._on_status,
-                                 topics.qos_for(topics.RUN_STATUS))
+        import secrets
+        self.token = secrets.token_hex(8)       # names this process in the roster
+        self._tick_cls, self._status_cls = LockstepTick, RunStatus
+        self._tick_sub = self.create_subscription(
+            LockstepTick, topics.LOCKSTEP_TICK,
+            lambda data, info=None: self._on_control(data, info, self._on_tick),
+            topics.qos_for(topics.LOCKSTEP_TICK), raw=True)
+        self.create_subscription(
+            RunStatus, topics.RUN_STATUS,
+            lambda data, info=None: self._on_control(data, info, self._on_status),
+            topics.qos_for(topics.RUN_STATUS), raw=True)
         # a participant whose physics fails publishes a FAILED RunStatus of its own (the
         # diagnostic) instead of its outputs; sim_clock takes it over (docs/RELIABILITY.md)
         self._status_pub = self.create_publisher(RunStatus, topics.RUN_STATUS,
@@ -305,7 +316,13 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         self._decoders: dict[str, tuple] = {}   # topic -> (codec, float positions)
         self._input_topics: list[str] = []
         self._cold: set[str] = set()
-        self._prestart: dict[int, list] = {}    # run -> [(topic, step, fields)] before START
+        self._prestart: dict[int, list] = {}    # run -> [(topic, step, payload, prefix)]
+        self._producers: dict[str, bytes] = {}  # input topic -> GUID prefix of its roster producer
+        self._master = b""                      # GUID prefix of the run's sim_clock
+        self._allowed: set[bytes] = set()       # the master and the roster's processes
+        self.foreign = 0                        # messages of outsiders dropped in this run
+        self.foreign_last = ""
+        self._foreign_log = None
         self._outputs: list = []                # [publish, last bytes] per output
         self.spec = None                        # protocol.RunSpec of the current run
         self.run_id: int | None = None
@@ -329,9 +346,9 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         floats = tuple(i + 3 for i, (_, code, _) in enumerate(c.fixed) if code == "d")
         self._decoders[topic] = (c, floats)
         self._input_topics.append(topic)
-        sub = self.create_subscription(msg_type, topic,
-                                       lambda data, info=None, _t=topic: self._on_raw(_t, data),
-                                       self._topics.qos_for(topic), raw=True)
+        sub = self.create_subscription(
+            msg_type, topic, lambda data, info=None, _t=topic: self._on_raw(_t, data, info),
+            self._topics.qos_for(topic), raw=True)
         sub.hot = hot
         if not hot:
             self._cold.add(topic)
@@ -352,7 +369,40 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
                 return f"non-finite {c.fixed_names[i - 3]} ({fields[i]})"
         return None
 
-    def _on_raw(self, topic: str, data) -> None:
+    def foreign_message(self, topic: str, prefix: bytes) -> None:
+        """A message of this run from a process outside the roster: dropped, counted, named
+        (throttled warning)."""
+        from dct_sim.nodes import validation
+        self.foreign += 1
+        who = self.describe_publisher(topic, prefix)
+        self.foreign_last = f"{who} ({topic})"
+        if self._foreign_log is None:
+            self._foreign_log = validation.RejectLog(self.get_logger().warning)
+        self._foreign_log.note(topic, f"from {who}, not a participant of run {self.run_id} "
+                               "(dropped: not in the roster)")
+
+    def describe_publisher(self, topic: str, prefix: bytes) -> str:
+        """The node behind a GUID prefix (from the ROS graph), else the prefix itself."""
+        try:
+            for ep in self.get_publishers_info_by_topic(topic):
+                if bytes(ep.endpoint_gid[:12]) == prefix:
+                    ns = ep.node_namespace.rstrip("/")
+                    return f"node {ns}/{ep.node_name}"
+        except Exception:   # noqa: BLE001 - the graph is a courtesy here
+            pass
+        return f"publisher {prefix.hex() or 'unknown'}"
+
+    def _on_control(self, data, info, handler) -> None:
+        from rclpy.serialization import deserialize_message
+        cls = self._tick_cls if handler == self._on_tick else self._status_cls
+        try:
+            msg = deserialize_message(data, cls)
+        except Exception:   # noqa: BLE001 - not a message of that type
+            self.reject(cls.__name__, "malformed message")
+            return
+        handler(msg, self.P.guid_prefix(info))
+
+    def _on_raw(self, topic: str, data, info=None) -> None:
         c = self._decoders[topic][0]
         try:
             fields = c.decode_fixed(data)
@@ -364,7 +414,11 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
             self.reject(topic, why)
             return
         _, run_id, step = fields[0], fields[1], fields[2]
+        prefix = self.P.guid_prefix(info)
         if self.running and run_id == self.run_id:
+            if prefix != self._producers.get(topic, prefix if not self._producers else None):
+                self.foreign_message(topic, prefix)
+                return
             if topic not in self.flow.topics:
                 self.reject(topic, f"not an input of run {run_id} (its publisher is not in the roster)")
                 return
@@ -385,7 +439,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
             if len(self._prestart) > 4:
                 del self._prestart[next(iter(self._prestart))]
             if len(held) < 16:
-                held.append((topic, step, (fields, data)))
+                held.append((topic, step, (fields, data), prefix))
             return
         if run_id == self.run_id:
             self.reject(topic, f"run_id {run_id}: that run has ended")
@@ -401,20 +455,34 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         return None
 
     # -- runs ----------------------------------------------------------------------------
-    def _on_tick(self, msg) -> None:
+    def _on_tick(self, msg, prefix: bytes = b"") -> None:
         P = self.P
         cmd = getattr(msg, "command", P.START)
         if cmd == P.START:
             if msg.run_id == self.run_id or msg.run_id in self._ended_runs:
                 return                         # START repeated for a run we have (had)
+            ids = P.parse_roster(msg.roster, msg.roster_ids)
+            if ids.get(self.role, (b"", ""))[1] != self.token:
+                return                         # a run that another process plays our role in
             if not (msg.macro_step_s > 0.0):
                 self.reject(self._topics.LOCKSTEP_TICK, f"START with exchange step {msg.macro_step_s}")
                 return
             if self.running:
+                if prefix != self._master:     # a second master while a run goes on
+                    self.foreign_message(self._topics.LOCKSTEP_TICK, prefix)
+                    return
                 self._end_run()
+            self._master = prefix
+            self._allowed = {prefix} | {p for p, _ in ids.values()}
+            self._producers = {t: ids[r][0] for t, r in P.PRODUCER.items() if r in ids}
             self._start_run(P.RunSpec(msg.run_id, msg.macro_step_s, msg.end_time_s,
-                                      msg.end_after_lockup_s, tuple(msg.roster), msg.realtime))
-        elif cmd == P.RESEND and msg.run_id == self.run_id:
+                                      msg.end_after_lockup_s, tuple(msg.roster), msg.realtime,
+                                      {r: p for r, (p, _) in ids.items()}))
+            return
+        if msg.run_id == self.run_id and prefix != self._master:
+            self.foreign_message(self._topics.LOCKSTEP_TICK, prefix)
+            return
+        if cmd == P.RESEND and msg.run_id == self.run_id:
             for publish, data, *_ in self._outputs:
                 if data is not None:
                     publish(data)
@@ -424,6 +492,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
     def _start_run(self, spec) -> None:
         self.spec, self.run_id, self.running = spec, spec.run_id, True
         self.h, self.k, self.t_k, self.completed, self.rejected = spec.exchange_step_s, 0, 0.0, -1, 0
+        self.foreign, self.foreign_last = 0, ""
         for out in self._outputs:
             out[1] = None
         self._await_readers(spec)
@@ -432,8 +501,10 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         early = self._prestart.pop(spec.run_id, [])
         self._prestart.clear()
         self.begin_run()
-        for topic, step, payload in early:
-            if topic in self.flow.topics or topic in self._decoders:
+        for topic, step, payload, prefix in early:
+            if prefix != self._producers.get(topic):
+                self.foreign_message(topic, prefix)
+            elif topic in self.flow.topics:
                 why = self.flow.offer(topic, step, payload, _same_fields)
                 if why is not None:
                     self.reject(topic, why)
@@ -556,6 +627,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
             m.rejected_messages = self.rejected
             m.phase = self.phase() if self.running else 0
             m.note = note
+            m.foreign_messages, m.foreign_publisher = self.foreign, self.foreign_last
             self.fill_ack(m)
             set_stamp(m.header, max(step, 0) * self.h)
             self._ack_pub.publish(m)
@@ -573,7 +645,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         if self.running:               # HEARTBEAT.step: steps completed = the next one to do
             self._send_ack(self.P.HEARTBEAT, self.run_id, self.completed + 1)
         else:
-            self._send_ack(self.P.JOIN, 0, 0)
+            self._send_ack(self.P.JOIN, 0, 0, self.token)
 
     def _end_run(self) -> None:
         if self.run_id is not None and self.run_id not in self._ended_runs:
@@ -583,10 +655,13 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         self.flow.reset(None)
         self.reset()
 
-    def _on_status(self, msg) -> None:
-        from dct_interfaces.msg import RunStatus
+    def _on_status(self, msg, prefix: bytes = b"") -> None:
+        RS = self._status_cls
         if msg.run_id == self.run_id and self.running and msg.state in (
-                RunStatus.STATE_DONE, RunStatus.STATE_FAILED):
+                RS.STATE_DONE, RS.STATE_FAILED):
+            if prefix not in self._allowed:
+                self.foreign_message(self._topics.RUN_STATUS, prefix)
+                return
             self._end_run()
 
     def leave(self) -> None:

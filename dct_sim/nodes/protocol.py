@@ -29,6 +29,10 @@ START tick). Every participant computes step k as soon as it holds every input s
   :data:`HEARTBEAT_PERIOD_S` from a thread of its own, also while it computes; its ``step`` is
   the number of steps it has completed (the step it works on next). ACK's ``step`` is the final
   step; PROGRESS's the last step up to which the recorder holds everything.
+* Roster: the master fixes, with START, which process plays each role (the GUID prefix of the
+  publisher of its JOIN, and the random token the JOIN carried). Participants take inputs,
+  RESEND/STOP and statuses of the run only from those processes, the master takes heartbeats
+  only from them; anything else is dropped, counted and named (``foreign_messages``).
 * Determinism: every computation uses only inputs stamped (run, k); the monolithic master
   (``dct_sim.cosim.simulate``) calls the same functions in the same order, so the two agree bit for
   bit. A free-running TCU (not in the roster) breaks this on purpose: the actuator then applies
@@ -67,6 +71,32 @@ class RunSpec(NamedTuple):
     end_after_lockup_s: float
     roster: tuple[str, ...]
     realtime: bool
+    identities: dict = {}          # role -> publisher GUID prefix (bytes) of its process
+
+
+def guid_prefix(info) -> bytes:
+    """The publishing process of a message taken with its info: the 12-byte GUID prefix of the
+    publisher's gid (every endpoint of one DDS participant, i.e. one rclpy context, shares it)."""
+    try:
+        return bytes(info["publisher_gid"]["data"][:12])
+    except (TypeError, KeyError):
+        return b""
+
+
+def roster_id(prefix: bytes, token: str) -> str:
+    return f"{prefix.hex()}/{token}"
+
+
+def parse_roster(roster, roster_ids) -> dict[str, tuple[bytes, str]]:
+    """START's roster -> {role: (GUID prefix, token)} (entries that do not parse are left out)."""
+    out = {}
+    for role, ident in zip(roster, roster_ids):
+        prefix, _, token = str(ident).partition("/")
+        try:
+            out[str(role)] = (bytes.fromhex(prefix), token)
+        except ValueError:
+            continue
+    return out
 
 
 def inputs_of(role: str, tcu_lockstep: bool = True) -> tuple[str, ...]:

@@ -136,7 +136,10 @@ class Recorder:
         self.progress = -1                        # every step <= progress is complete
         self.sent_progress = -1
         self.final_step: int | None = None
-        self.prestart: list = []                  # (topic, data, prefix) of a run not started
+        self.prestart: list = []                  # (topic, data, prefix, guid) of a run not started
+        import secrets
+        self.token = secrets.token_hex(8)         # names this process in the roster
+        self.producers: dict[str, bytes] = {}     # topic -> GUID prefix of its roster producer
         self.finished_runs: set[int] = set()   # their late messages are not counted
         self.final_acked_at: float | None = None
         self.final_run: int | None = None
@@ -237,7 +240,7 @@ class Recorder:
                 return
             if cid is not None:
                 self._write(cid, tick.stamp_ns, data, info)
-            self._on_tick(data)
+            self._on_tick(data, self.P.guid_prefix(info))
             return
         else:
             try:
@@ -250,11 +253,13 @@ class Recorder:
         if cid is not None:
             self._write(cid, stamp, data, info)
         if prefix is not None and self.lockstep and topic in self.expected:
+            guid = self.P.guid_prefix(info)
             if prefix.run_id == self.run_id:
-                if topic in self.run_expected and self.final_run != self.run_id:
-                    self._count(topic, data, prefix)
+                if topic in self.run_expected and self.final_run != self.run_id and \
+                        guid == self.producers.get(topic):
+                    self._count(topic, data, prefix)      # (an outsider's is recorded, not counted)
             elif prefix.run_id not in self.finished_runs and len(self.prestart) < 256:
-                self.prestart.append((topic, data, prefix))     # before its run's START
+                self.prestart.append((topic, data, prefix, guid))   # before its run's START
 
     def _count(self, topic: str, data: bytes, prefix) -> None:
         """Lockstep accounting: a message of the current run that the nodes would take as an
@@ -297,7 +302,7 @@ class Recorder:
         self.writer.write(cid, stamp, data, pub_ns or stamp, seq)
 
     # -- lockstep -----------------------------------------------------------------------------
-    def _on_tick(self, data: bytes) -> None:
+    def _on_tick(self, data: bytes, guid: bytes = b"") -> None:
         if not self.lockstep:
             return
         from rclpy.serialization import deserialize_message
@@ -309,6 +314,9 @@ class Recorder:
         if tick.command != self.P.START or tick.run_id in self.finished_runs \
                 or tick.run_id == self.run_id:
             return
+        ids = self.P.parse_roster(tick.roster, tick.roster_ids)
+        if ids.get(PARTICIPANT, (b"", ""))[1] != self.token:
+            return                             # not a run this recorder was chosen for
         if self.run_id is not None:
             if self.final_run == self.run_id or self.final_acked_at is not None:
                 self._finish_run()
@@ -319,10 +327,12 @@ class Recorder:
         self.run_expected = frozenset(t for t in self.P.inputs_of("recorder", tcu_lockstep)
                                       if t in self.expected)
         self.have, self.progress, self.sent_progress, self.final_step = {}, -1, -1, None
+        self.producers = {t: ids[r][0] for t, r in self.P.PRODUCER.items() if r in ids}
         self.waiting = False
         early, self.prestart = self.prestart, []
-        for topic, data, prefix in early:
-            if prefix.run_id == self.run_id and topic in self.run_expected:
+        for topic, data, prefix, guid in early:
+            if prefix.run_id == self.run_id and topic in self.run_expected and \
+                    guid == self.producers.get(topic):
                 self._count(topic, data, prefix)
 
     def report_progress(self) -> None:
@@ -379,6 +389,7 @@ class Recorder:
 
     def send(self, kind: int, step: int = 0) -> None:
         msg = self._ack_cls()
+        msg.note = self.token if kind == KIND_JOIN else ""
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(
             int(round(max(step, 0) * self.h * 1e9)), 1_000_000_000)
         msg.run_id = self.run_id or 0

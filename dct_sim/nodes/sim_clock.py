@@ -38,7 +38,33 @@ from dct_sim.ros_params import NODE_SECTIONS, declare_config, node_parameter
 DEFAULT_PARTICIPANTS = list(P.ROLES)
 FIRST_STEP_TIMEOUT_S = 10.0   # the first steps may wait for discovery among fresh participants
 OWN_PARAMS = ("participants", "participant_timeout_s", "stall_timeout_s", "heartbeat_timeout_s",
-              "resend_after_s", "realtime", "run_id", "settle_s", "status_period_s")
+              "resend_after_s", "realtime", "run_id", "settle_s", "status_period_s",
+              "participant_pids")
+
+
+def process_state(pid: int) -> str | None:
+    """Why process ``pid`` cannot take part any more ("exited", "stopped"), or None if it
+    runs (Linux /proc; elsewhere always None)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            state = fh.read().rsplit(")", 1)[1].split()[0]
+    except FileNotFoundError:
+        return "exited"
+    except (OSError, IndexError):
+        return None
+    if state in ("Z", "X"):
+        return "exited"
+    if state in ("T", "t"):
+        return "stopped (SIGSTOP, Ctrl-Z or a debugger)"
+    return None
+
+
+def _pid_map(values) -> dict[str, int]:
+    out = {}
+    for item in values:
+        name, _, pid = str(item).rpartition("=")
+        out[name] = int(pid)
+    return out
 EXIT_NUMERICAL = 3            # a participant reported a numerical failure
 
 
@@ -84,6 +110,12 @@ class SimClock(_node_base()):  # type: ignore[misc]
                                        lambda v: v >= 0)
         self.status_period_s = node_parameter(p, "status_period_s", 0.5,
                                               "a positive number of seconds", lambda v: v > 0)
+        pids = node_parameter(
+            p, "participant_pids", [""], "a list of name=pid (dct-sim run sets it)",
+            lambda v: all(x == "" or ("=" in x and x.rsplit("=", 1)[1].isdigit()) for x in v),
+            "processes of the participants on this machine: one that exits or is stopped fails "
+            "the run at once, named")
+        self.pids = _pid_map(x for x in pids if x)
         self.config = declare_config(p, NODE_SECTIONS["sim_clock"], extra=OWN_PARAMS)
         use_sim_time(self)
         self.run_id = run_id or random.SystemRandom().randrange(1, 0xFFFFFFFF)
@@ -94,16 +126,30 @@ class SimClock(_node_base()):  # type: ignore[misc]
                                                topics.qos_for(topics.LOCKSTEP_TICK))
         self._status_pub = self.create_publisher(RunStatus, topics.RUN_STATUS,
                                                  topics.qos_for(topics.RUN_STATUS))
-        self._ack_sub = self.create_subscription(LockstepAck, topics.LOCKSTEP_ACK, self._on_ack,
-                                                 topics.qos_for(topics.LOCKSTEP_ACK))
+        from rclpy.serialization import deserialize_message
+        self._deserialize = deserialize_message
+        self._ack_cls = LockstepAck
+        self._ack_sub = self.create_subscription(
+            LockstepAck, topics.LOCKSTEP_ACK,
+            lambda data, info=None: self._raw(data, info, LockstepAck, self._on_ack),
+            topics.qos_for(topics.LOCKSTEP_ACK), raw=True)
         # a participant's own FAILED status (numerical failure, dct_sim.nodes.common)
-        self.create_subscription(RunStatus, topics.RUN_STATUS, self._on_status,
-                                 topics.qos_for(topics.RUN_STATUS))
+        self.create_subscription(
+            RunStatus, topics.RUN_STATUS,
+            lambda data, info=None: self._raw(data, info, RunStatus, self._on_status),
+            topics.qos_for(topics.RUN_STATUS), raw=True)
+        self._topic_names = topics
         self._clock_msg, self._tick_msg = Clock(), LockstepTick()
         self._status = RunStatus()
         self.participant_failure: str | None = None
+        self._last_reason = ""
         # participants
         self.seen: dict[str, bool] = {}          # name -> lockstep flag (latest JOIN)
+        self.ids: dict[str, tuple[bytes, str]] = {}   # name -> (GUID prefix, token) of its JOIN
+        self.own_prefix = b""                    # our own statuses come back: not foreign
+        self.foreign_here = 0
+        self.foreign_by: dict[str, int] = {}     # participants' counts (heartbeats)
+        self.foreign_names: dict[str, None] = {}
         self.first_seen: dict[str, float] = {}
         self.last_heard: dict[str, float] = {}
         self.roster: tuple[str, ...] = ()
@@ -122,20 +168,64 @@ class SimClock(_node_base()):  # type: ignore[misc]
         self.t_run_start: float | None = None
 
     # -- callbacks -------------------------------------------------------------------------
-    def _on_ack(self, msg) -> None:
+    def _raw(self, data, info, cls, handler) -> None:
+        try:
+            msg = self._deserialize(data, cls)
+        except Exception:   # noqa: BLE001 - not a message of that type: an outsider's
+            self._foreign("(malformed)", cls.__name__, P.guid_prefix(info))
+            return
+        handler(msg, P.guid_prefix(info))
+
+    def _foreign(self, who: str, topic: str, prefix: bytes) -> None:
+        self.foreign_here += 1
+        name = f"{self._publisher_name(topic, prefix)} ({topic})"
+        if name not in self.foreign_names:
+            self.foreign_names[name] = None
+            self.get_logger().warning(f"dropped a message from {name}: {who} is not in the "
+                                      f"roster of run {self.run_id}")
+            if len(self.foreign_names) > 16:
+                del self.foreign_names[next(iter(self.foreign_names))]
+
+    def _publisher_name(self, topic: str, prefix: bytes) -> str:
+        try:
+            for ep in self.get_publishers_info_by_topic(topic):
+                if bytes(ep.endpoint_gid[:12]) == prefix:
+                    return f"node {ep.node_namespace.rstrip('/')}/{ep.node_name}"
+        except Exception:   # noqa: BLE001
+            pass
+        return f"publisher {prefix.hex() or 'unknown'}"
+
+    def _on_ack(self, msg, prefix: bytes = b"") -> None:
         name, now = msg.participant, time.monotonic()
         kind = msg.kind
         if kind == P.JOIN:
+            known = self.ids.get(name)
+            if known is not None and known[0] != prefix and \
+                    now - self.last_heard.get(name, 0.0) < self.heartbeat_timeout_s:
+                self._foreign(f"a second process joining as {name!r}", self._topic_names.LOCKSTEP_ACK,
+                              prefix)       # the first one keeps the name while it lives
+                return
+            if self.state != self._RS.STATE_WAITING and name in self.roster and \
+                    (known is None or known[0] != prefix):
+                self._foreign(f"a process joining as {name!r} during the run",
+                              self._topic_names.LOCKSTEP_ACK, prefix)
+                return
+            self.ids[name] = (prefix, msg.note)
             self.last_heard[name] = now
             if name not in self.first_seen:
                 self.first_seen[name] = now
             self.seen[name] = bool(msg.lockstep)
             return
         if kind == P.LEAVE:
-            self.seen.pop(name, None)
-            self.first_seen.pop(name, None)
+            if self.ids.get(name, (prefix,))[0] == prefix and self.state == self._RS.STATE_WAITING:
+                self.seen.pop(name, None)
+                self.first_seen.pop(name, None)
+                self.ids.pop(name, None)
             return
         if msg.run_id != self.run_id or name not in self.roster:
+            return
+        if self.ids.get(name, (None,))[0] != prefix:
+            self._foreign(f"a process reporting as {name!r}", self._topic_names.LOCKSTEP_ACK, prefix)
             return
         self.last_heard[name] = now
         self.started.add(name)
@@ -150,16 +240,26 @@ class SimClock(_node_base()):  # type: ignore[misc]
                 self.completed[name] = step
                 self.last_move = now
             self.rejected_by[name] = msg.rejected_messages
+            self.foreign_by[name] = msg.foreign_messages
+            if msg.foreign_publisher:
+                self.foreign_names.setdefault(msg.foreign_publisher, None)
         if name == "plant":
             self.phase = msg.phase
             self.late = (msg.late_periods, msg.lateness_p50_s, msg.lateness_p99_s,
                          msg.lateness_max_s)
 
-    def _on_status(self, msg) -> None:
+    def _on_status(self, msg, prefix: bytes = b"") -> None:
         # our own statuses come back too; a FAILED one for this run while it is running is a
-        # participant's (it stopped on a numerical failure and says why)
-        if msg.state == self._RS.STATE_FAILED and msg.run_id == self.run_id and \
-                self.state == self._RS.STATE_RUNNING and self.participant_failure is None:
+        # participant's (it stopped on a numerical failure and says why) -- if it is a roster
+        # member's: anyone else's changes nothing
+        if msg.state != self._RS.STATE_FAILED or msg.run_id != self.run_id or \
+                self.state != self._RS.STATE_RUNNING:
+            return
+        if prefix not in {p for n, (p, _) in self.ids.items() if n in self.roster}:
+            if msg.reason != self._last_reason:       # not our own (the same text) coming back
+                self._foreign("a FAILED status", self._topic_names.RUN_STATUS, prefix)
+            return
+        if self.participant_failure is None:
             self.participant_failure = msg.reason or "a participant reported a failure"
 
     # -- status ----------------------------------------------------------------------------
@@ -179,7 +279,10 @@ class SimClock(_node_base()):  # type: ignore[misc]
         m.late_periods, m.lateness_p50_s, m.lateness_p99_s, m.lateness_max_s = self.late
         m.overruns = self.late[0]
         m.rejected_messages = sum(self.rejected_by.values())
+        m.foreign_messages = self.foreign_here + sum(self.foreign_by.values())
+        m.foreign_publishers = list(self.foreign_names)
         m.tcu = self.tcu_label()
+        self._last_reason = reason
         self._status_pub.publish(m)
 
     def tcu_label(self) -> str:
@@ -250,6 +353,7 @@ class SimClock(_node_base()):  # type: ignore[misc]
         m.run_id, m.step, m.macro_step_s, m.final = self.run_id, self.plant_step(), self.h, False
         m.end_time_s, m.end_after_lockup_s = sc.end_time_s, sc.end_after_lockup_s
         m.command, m.realtime, m.roster = command, bool(self.realtime), list(self.roster)
+        m.roster_ids = [P.roster_id(*self.ids[n]) for n in self.roster]
         set_stamp(m.header, m.step * self.h)
         self._tick_pub.publish(m)
 
@@ -279,6 +383,10 @@ class SimClock(_node_base()):  # type: ignore[misc]
                 last_status = now
                 self.publish_status()
                 self.publish_clock()
+            gone = [(n, why) for n, pid in self.pids.items() if n in roster
+                    and not self._finished(n) and (why := process_state(pid)) is not None]
+            if gone:
+                return self._gone(gone)
             silent = [n for n in self.roster if not self._finished(n)
                       and now - self.last_heard.get(n, 0.0) > self.heartbeat_timeout_s]
             if silent:
@@ -305,6 +413,13 @@ class SimClock(_node_base()):  # type: ignore[misc]
         reason = (f"run stalled at step {self.plant_step()} (t = {self.plant_step() * self.h:.6g} s)"
                   ": " + "; ".join(parts))
         return self._finish(self._RS.STATE_FAILED, reason)
+
+    def _gone(self, gone: list) -> int:
+        k = self.plant_step()
+        parts = [f"{name} (process {self.pids[name]} {why} at step "
+                 f"{self.completed.get(name, -1) + 1})" for name, why in gone]
+        return self._finish(self._RS.STATE_FAILED,
+                            f"run stalled at step {k} (t = {k * self.h:.6g} s): " + "; ".join(parts))
 
     def _stalled(self, idle: float) -> int:
         who = P.culprit(self.roster, self.completed, self.final_step, "tcu" in self.roster)
