@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -34,7 +35,7 @@ from dct_sim.cli import UserError  # noqa: E402
 PARTICIPANTS = ("engine", "actuator", "plant", "tcu", "recorder")
 STOP_GRACE_S = 2.0
 MASTER_SILENCE_S = 4.0          # sim_clock publishes its status every 0.5 s
-DEAD_GRACE_S = 1.0              # a child exited: sim_clock (watching its pid) ends the run
+DEAD_GRACE_S = 3.0              # a child exited: sim_clock (watching its pid) ends the run
 PHASES = ("neutral", "detent", "free_fly_ring", "blocking", "unblocking", "free_fly_hub",
           "indexing", "locked")
 
@@ -135,6 +136,19 @@ class NodeSet:
             os.killpg(p.pid, sig)       # the group of a child we started (pgid == pid)
         except (ProcessLookupError, PermissionError):
             pass
+
+    def final_reason(self) -> str:
+        """sim_clock's own last word from its log ("sim_clock: run N FAILED: <reason> [...]"),
+        for when its last status did not reach us (it exits right after publishing it)."""
+        try:
+            text = self.logs["sim_clock"].read_text(errors="replace")
+        except (KeyError, OSError):
+            return ""
+        for line in reversed(text.splitlines()):
+            m = re.match(r"sim_clock: run \d+ (?:FAILED|done): (.*?)(?: \[\d+ steps in .*)?$", line)
+            if m:
+                return m.group(1)
+        return ""
 
     def tail(self, name: str, lines: int = 5) -> str:
         try:
@@ -440,11 +454,12 @@ def _stop_on_signal(nodes) -> None:
 
 
 def _child_failure(dead: dict, watcher) -> str:
-    st = watcher.last
+    st = watcher.final or watcher.last
     where = f" at step {st.step} (t = {st.sim_time_s:.6g} s)" if st is not None and \
         st.state == watcher.RS.STATE_RUNNING else ""
-    return "; ".join(f"{n} ({'killed by signal ' + str(-c) if c < 0 else 'exited with ' + str(c)}"
-                     f"{where})" for n, c in dead.items())
+    who = "; ".join(f"{n} ({'killed by signal ' + str(-c) if c < 0 else 'exited with ' + str(c)}"
+                    f"{where})" for n, c in dead.items())
+    return who + (f": {st.reason}" if st is not None and st.reason else "")
 
 
 def check_summary_path(path: Path) -> None:
@@ -516,7 +531,8 @@ def _report(args, nodes, codes, status, out, engine, h, wall, summary_path, log_
               file=sys.stderr)
         return 1
     if failed or codes.get("sim_clock") is None:
-        reason = status.reason if status is not None and status.reason else ""
+        reason = status.reason if status is not None and status.reason else \
+            nodes.final_reason()
         dead = {n: c for n, c in failed.items() if n != "sim_clock"}
         clock_code = codes.get("sim_clock")
         if clock_code is not None and clock_code < 0:

@@ -382,7 +382,16 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
                                "(dropped: not in the roster)")
 
     def describe_publisher(self, topic: str, prefix: bytes) -> str:
-        """The node behind a GUID prefix (from the ROS graph), else the prefix itself."""
+        """The node behind a GUID prefix (from the ROS graph, looked up once), else the prefix."""
+        cache = self.__dict__.setdefault("_publisher_names", {})
+        name = cache.get(prefix)
+        if name is None:
+            name = self._lookup_publisher(topic, prefix)
+            if len(cache) < 64:
+                cache[prefix] = name
+        return name
+
+    def _lookup_publisher(self, topic: str, prefix: bytes) -> str:
         try:
             for ep in self.get_publishers_info_by_topic(topic):
                 if bytes(ep.endpoint_gid[:12]) == prefix:
@@ -442,6 +451,8 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
                 held.append((topic, step, (fields, data), prefix))
             return
         if run_id == self.run_id:
+            if step <= self.completed + 1 and prefix == self._producers.get(topic):
+                return                         # the last step's outputs, after our part ended
             self.reject(topic, f"run_id {run_id}: that run has ended")
         else:
             self.reject(topic, f"run_id {run_id} step {step} is not the current run "

@@ -63,6 +63,7 @@ STATE_FAILED = 3
 KIND_JOIN, KIND_ACK, KIND_LEAVE = 0, 1, 2
 DRAIN_BATCH = 2000        # messages taken per drain pass before timers and ticks get a turn
 BATCH_S = 0.001           # after a wake-up, let the rest of the step's messages arrive
+FOREIGN_PREFIX = "/dct/foreign"   # + topic: messages claiming the run from outside its roster
 
 
 def default_bag_path() -> str:
@@ -140,6 +141,7 @@ class Recorder:
         import secrets
         self.token = secrets.token_hex(8)         # names this process in the roster
         self.producers: dict[str, bytes] = {}     # topic -> GUID prefix of its roster producer
+        self.foreign = 0
         self.finished_runs: set[int] = set()   # their late messages are not counted
         self.final_acked_at: float | None = None
         self.final_run: int | None = None
@@ -250,16 +252,28 @@ class Recorder:
                 stamp = self.last_clock_ns
         if topic == T.RUN_STATUS:
             self._on_status(data)
+        guid = self.P.guid_prefix(info)
+        if prefix is not None and self.lockstep and prefix.run_id == self.run_id and \
+                topic in self.producers and guid != self.producers[topic]:
+            self._quarantine(topic, stamp, data, info, guid)  # claims our run, not from its roster
+            return
         if cid is not None:
             self._write(cid, stamp, data, info)
         if prefix is not None and self.lockstep and topic in self.expected:
-            guid = self.P.guid_prefix(info)
             if prefix.run_id == self.run_id:
-                if topic in self.run_expected and self.final_run != self.run_id and \
-                        guid == self.producers.get(topic):
-                    self._count(topic, data, prefix)      # (an outsider's is recorded, not counted)
+                if topic in self.run_expected and self.final_run != self.run_id:
+                    self._count(topic, data, prefix)
             elif prefix.run_id not in self.finished_runs and len(self.prestart) < 256:
                 self.prestart.append((topic, data, prefix, guid))   # before its run's START
+
+    def _quarantine(self, topic: str, stamp: int, data: bytes, info, guid: bytes) -> None:
+        """A message of the current run from a process outside its roster: kept, but on
+        ``/dct/foreign<topic>``, so that the run's own topics hold only the run's messages."""
+        self.foreign += 1
+        name = FOREIGN_PREFIX + topic
+        if self.writer is not None and not self.writer.closed:
+            cid = self.writer.add_topic(name, T.TOPIC_TYPES[topic], [T.qos_spec(topic)])
+            self._write(cid, stamp, data, info)
 
     def _count(self, topic: str, data: bytes, prefix) -> None:
         """Lockstep accounting: a message of the current run that the nodes would take as an

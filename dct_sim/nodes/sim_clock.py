@@ -187,6 +187,12 @@ class SimClock(_node_base()):  # type: ignore[misc]
                 del self.foreign_names[next(iter(self.foreign_names))]
 
     def _publisher_name(self, topic: str, prefix: bytes) -> str:
+        cache = self.__dict__.setdefault("_names", {})
+        if prefix not in cache and len(cache) < 64:
+            cache[prefix] = self._lookup_publisher(topic, prefix)
+        return cache.get(prefix) or self._lookup_publisher(topic, prefix)
+
+    def _lookup_publisher(self, topic: str, prefix: bytes) -> str:
         try:
             for ep in self.get_publishers_info_by_topic(topic):
                 if bytes(ep.endpoint_gid[:12]) == prefix:
@@ -302,10 +308,17 @@ class SimClock(_node_base()):  # type: ignore[misc]
         self.state = state
         self.publish_status(reason)
         try:
+            # a dead participant's reader never acknowledges: do not wait long for it
             self._status_pub.wait_for_all_acked(
-                __import__("rclpy").duration.Duration(seconds=1.0))
+                __import__("rclpy").duration.Duration(seconds=0.3))
         except Exception:   # noqa: BLE001
             pass
+        if any(self.rejected_by.values()) or any(self.foreign_by.values()):
+            self.get_logger().info(
+                "messages dropped by each participant: rejected "
+                + ", ".join(f"{n} {c}" for n, c in self.rejected_by.items())
+                + "; from outside the roster " + ", ".join(f"{n} {c}" for n, c in
+                                                          self.foreign_by.items()))
         stream = sys.stdout if state == self._RS.STATE_DONE else sys.stderr
         rate = ""
         k = self.plant_step()
@@ -416,8 +429,8 @@ class SimClock(_node_base()):  # type: ignore[misc]
 
     def _gone(self, gone: list) -> int:
         k = self.plant_step()
-        parts = [f"{name} (process {self.pids[name]} {why} at step "
-                 f"{self.completed.get(name, -1) + 1})" for name, why in gone]
+        parts = [f"{name} (process {self.pids[name]} {why}; it had completed "
+                 f"{self.completed.get(name, -1) + 1} steps)" for name, why in gone]
         return self._finish(self._RS.STATE_FAILED,
                             f"run stalled at step {k} (t = {k * self.h:.6g} s): " + "; ".join(parts))
 
