@@ -1,6 +1,7 @@
-"""Lockstep steps per second with 5 participants: engine, actuator, plant, tcu and the recorder
-(the fifth subscriber: it takes every data message and acknowledges each step), physics off
-and on, over real DDS between real processes.
+"""Exchange steps per second of the data-driven lockstep with 5 participants: engine, actuator,
+plant, tcu and the recorder (it takes every data message and reports PROGRESS for the flow
+control), at a 0.1 ms exchange step, physics off and on, over real DDS between real processes
+(target: 2,000 steps/s with the physics on).
 
     .venv/bin/python benchmarks/lockstep.py [--steps 2000] [--runs 3] [--fifth recorder|none]
                                             [--profile DIR]
@@ -117,6 +118,7 @@ def mode(physics: bool, steps: int, runs: int, fifth: str, env: dict, work: Path
                 spies = attach_profilers(nodes + ([rec] if rec else []),
                                          participants, profile)
             params = ["participants:=[" + ",".join(participants) + "]",
+                      f"scenario.exchange_step_s:={h!r}",
                       f"scenario.end_time_s:={(steps - 0.5) * h!r}",
                       "scenario.end_after_lockup_s:=1.0"]
             clock = start("sim_clock", params, env, work)
@@ -172,8 +174,11 @@ def main() -> int:
         results[physics] = mode(physics, args.steps, args.runs, args.fifth, env, work,
                                 args.profile if physics else None)
     for physics, rates in results.items():
+        median = sorted(rates)[len(rates) // 2]
         print(f"physics {'on ' if physics else 'off'}: best {max(rates):.0f} steps/s, "
-              f"median {sorted(rates)[len(rates) // 2]:.0f} steps/s over {len(rates)} runs")
+              f"median {median:.0f} steps/s over {len(rates)} runs"
+              + (f" (target >= 2000 with physics on: {'met' if median >= 2000 else 'NOT met'})"
+                 if physics else ""))
     shutil.rmtree(work, ignore_errors=True)
     return 0
 

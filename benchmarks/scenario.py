@@ -1,17 +1,22 @@
-"""Wall time of the distributed reference scenario (`dct-sim run`, every node its own process)
-against the monolithic master (`dct_sim.cosim.simulate`), in the same run, same macro step.
+"""Wall time of the distributed paper scenario (`dct-sim run`, every node its own process)
+against the monolithic master (`dct_sim.cosim.simulate`), in the same run, same exchange step.
 
-    .venv/bin/python benchmarks/scenario.py [--engine mean|harmonic] [--macro-step S] [--runs 1]
+    .venv/bin/python benchmarks/scenario.py [--engine mean|harmonic] [--exchange-step S]
+                                            [--runs 3] [--vs OTHER/.venv/bin/dct-sim]
 
-Prints both wall times and their ratio twice: for the lockstep run alone (tick 0 to the last
-acknowledgement, what `dct-sim run` reports as wall_time_s) and for the whole command
-(process start-up, discovery, bag and summary included). Target: within 5x.
+Per run it prints the monolith's wall time, the distributed run's lockstep part (what `dct-sim
+run` reports as wall_time_s: START to DONE), its real-time factor (simulated / wall time), the
+ratio to the monolith, and the whole command's wall time; then the medians against the targets
+(issue 9): real-time factor >= 1, at most 2x the monolith, whole command <= 4 s.
+``--vs``: another installation's `dct-sim` (e.g. a checkout of the version before a change)
+run alternately with this one at its own default step, the ratio printed per pair.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -22,40 +27,63 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
+def run_command(dct_sim: str, engine: str, step: list[str]) -> tuple[float, dict]:
+    with tempfile.TemporaryDirectory(prefix="dct-bench-scenario-") as tmp:
+        summary = Path(tmp) / "summary.json"
+        t0 = time.perf_counter()
+        proc = subprocess.run([dct_sim, "run", "--quiet", "--engine", engine, *step,
+                               "--out", str(Path(tmp) / "bag"), "--summary-json", str(summary)],
+                              capture_output=True, text=True)
+        total = time.perf_counter() - t0
+        if proc.returncode != 0:
+            raise SystemExit(f"{dct_sim} run failed ({proc.returncode}):\n{proc.stdout}{proc.stderr}")
+        return total, json.loads(summary.read_text())
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--engine", choices=("mean", "harmonic"), default="mean")
-    ap.add_argument("--macro-step", type=float, default=None)
-    ap.add_argument("--runs", type=int, default=1)
+    ap.add_argument("--exchange-step", "--macro-step", dest="step", type=float, default=None)
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--vs", default=None, metavar="DCT_SIM",
+                    help="another dct-sim executable to run alternately (its own defaults)")
     args = ap.parse_args()
     from dct_sim.config import load_config
     from dct_sim.cosim import simulate
     config = load_config()
-    h = args.macro_step or config.scenario.macro_step_s
+    h = args.step or config.scenario.exchange_step_s
     dct_sim = str(Path(sys.executable).parent / "dct-sim")
-    print(f"scenario benchmark: engine {args.engine}, macro step {h:g} s, {os.cpu_count()} CPUs, "
-          f"load average {os.getloadavg()[0]:.2f}")
+    print(f"scenario benchmark: engine {args.engine}, exchange step {h:g} s, {os.cpu_count()} "
+          f"CPUs, load average {os.getloadavg()[0]:.2f}", flush=True)
+    rtf, ratio, whole, vs_ratio = [], [], [], []
     for i in range(args.runs):
         mono = simulate(config, args.engine, h)
-        steps = len(mono.series)
-        with tempfile.TemporaryDirectory(prefix="dct-bench-scenario-") as tmp:
-            summary = Path(tmp) / "summary.json"
-            t0 = time.perf_counter()
-            proc = subprocess.run([dct_sim, "run", "--quiet", "--engine", args.engine,
-                                   "--macro-step", repr(h), "--out", str(Path(tmp) / "bag"),
-                                   "--summary-json", str(summary)],
-                                  capture_output=True, text=True)
-            total = time.perf_counter() - t0
-            if proc.returncode != 0:
-                print(proc.stdout + proc.stderr)
-                return 1
-            dist = json.loads(summary.read_text())
-        same = {k: v for k, v in dist.items() if k != "wall_time_s"} == json.loads(json.dumps(
-            {k: v for k, v in mono.summary().items() if k != "wall_time_s"}))
-        print(f"run {i + 1}: {steps} steps; monolithic {mono.wall_time_s:.3f} s; distributed "
-              f"lockstep {dist['wall_time_s']:.3f} s ({dist['wall_time_s'] / mono.wall_time_s:.1f}x, "
-              f"{steps / dist['wall_time_s']:.0f} steps/s), whole `dct-sim run` {total:.2f} s "
-              f"({total / mono.wall_time_s:.1f}x); summaries equal: {same}")
+        steps, sim_s = len(mono.series), float(mono.series["time_s"][-1])
+        total, dist = run_command(dct_sim, args.engine, ["--exchange-step", repr(h)])
+        same = {k: v for k, v in dist.items() if k not in ("wall_time_s", "tcu")} == json.loads(
+            json.dumps({k: v for k, v in mono.summary().items() if k != "wall_time_s"}))
+        rtf.append(sim_s / dist["wall_time_s"])
+        ratio.append(dist["wall_time_s"] / mono.wall_time_s)
+        whole.append(total)
+        line = (f"run {i + 1}: {steps} steps, {sim_s * 1e3:.1f} ms simulated; monolithic "
+                f"{mono.wall_time_s:.3f} s; distributed lockstep {dist['wall_time_s']:.3f} s "
+                f"(real-time factor {rtf[-1]:.2f}, {ratio[-1]:.2f}x the monolith, "
+                f"{steps / dist['wall_time_s']:.0f} steps/s); whole `dct-sim run` {total:.2f} s; "
+                f"summaries equal: {same}")
+        if args.vs:
+            other, odist = run_command(args.vs, args.engine, [])
+            vs_ratio.append(other / total)
+            line += (f"\n       --vs {args.vs}: whole command {other:.2f} s, lockstep "
+                     f"{odist['wall_time_s']:.3f} s for {odist['sim_time_s'] * 1e3:.1f} ms "
+                     f"(real-time factor {odist['sim_time_s'] / odist['wall_time_s']:.3f}); "
+                     f"whole-command ratio other/this {vs_ratio[-1]:.2f}")
+        print(line, flush=True)
+    med = statistics.median
+    print(f"median: real-time factor {med(rtf):.2f} (target >= 1: "
+          f"{'met' if med(rtf) >= 1 else 'NOT met'}), {med(ratio):.2f}x the monolith (target "
+          f"<= 2: {'met' if med(ratio) <= 2 else 'NOT met'}), whole command {med(whole):.2f} s "
+          f"(target <= 4 s: {'met' if med(whole) <= 4 else 'NOT met'})"
+          + (f"; whole command other/this {med(vs_ratio):.2f}" if vs_ratio else ""))
     return 0
 
 

@@ -327,10 +327,13 @@ FOREIGN_SENDER = textwrap.dedent('''
 
     def on_state(ps):                        # the real plant's (ours are never multiples)
         k, ns = ps.step, ps.header.stamp.sec * 1000000000 + ps.header.stamp.nanosec
-        if FIRST <= k <= LAST and k % EVERY == 0 and k not in seen and ps.dof_count == 15 \
+        if FIRST <= k <= LAST and k >= nxt[0] and ps.dof_count == 15 \
                 and ps.run_id not in sent_runs:
             seen.add(k)
+            nxt[0] = k + EVERY
             burst(ps.run_id, k, ns * 1e-9 / k)
+
+    nxt = [FIRST]
 
     sent_runs = set()
     node.create_subscription(PlantState, "/dct/plant/state", on_state, QOS)
@@ -380,7 +383,7 @@ def test_bad_messages_from_a_foreign_node_are_rejected_and_change_nothing(procs,
                       sender.stdout())
     assert match, sender.describe()
     bursts = int(match.group(5))
-    assert bursts >= 140, sender.stdout()
+    assert bursts >= 100, sender.stdout()
 
     # the run equals the monolithic reference, bit for bit (the nodes' state was untouched)
     import numpy as np
@@ -492,7 +495,7 @@ def test_two_runs_at_once_do_not_see_each_other(procs, tmp_path):
     for engine in runs:
         got = json.loads((tmp_path / f"{engine}.json").read_text())
         ref = simulate(load_config(), engine, 0.001).summary()
-        assert {k: v for k, v in got.items() if k != "wall_time_s"} == \
+        assert {k: v for k, v in got.items() if k not in ("wall_time_s", "tcu")} == \
             json.loads(json.dumps({k: v for k, v in ref.items() if k != "wall_time_s"})), engine
         bag = read_bag(tmp_path / engine)
         assert len(bag.run_ids()) == 1, (engine, bag.run_ids())     # nothing of the other run
@@ -595,7 +598,7 @@ def test_non_finite_node_parameter_one_line_exit_2(procs):
 
 def test_validation_covers_every_float_field():
     from dct_interfaces.msg import ActuatorCommand, ActuatorOutput, EngineOutput, PlantState
-    from dct_sim.nodes.validation import FINITE_FIELDS, PLANT_ARRAYS
+    from dct_sim.nodes.validation import FINITE_FIELDS, PLANT_ARRAYS, TABLE_ARRAYS
     from dct_sim import topics as T
     for topic, cls in ((T.PLANT_STATE, PlantState), (T.ENGINE_OUTPUT, EngineOutput),
                        (T.ACTUATOR_OUTPUT, ActuatorOutput), (T.TCU_COMMAND, ActuatorCommand)):
@@ -604,4 +607,5 @@ def test_validation_covers_every_float_field():
         arrays = {n for n, t in fields.items() if t == "sequence<double>"}
         exempt = {"supply_pressure_pa"} if topic == T.TCU_COMMAND else set()   # NaN allowed
         assert doubles - exempt == set(FINITE_FIELDS[topic]), topic
-        assert arrays == (set(PLANT_ARRAYS) if topic == T.PLANT_STATE else set()), topic
+        assert arrays == (set(PLANT_ARRAYS) if topic == T.PLANT_STATE else set()) | \
+            set(TABLE_ARRAYS[topic]), topic

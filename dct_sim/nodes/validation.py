@@ -36,15 +36,22 @@ FINITE_FIELDS: dict[str, tuple[str, ...]] = {
     PLANT_STATE: ("sleeve_position_m", "sleeve_velocity_m_s", "sleeve_force_n", "cone_torque_nm",
                   "chamfer_torque_nm", "sync_torque_nm", "slip_speed_rad_s",
                   "engine_speed_rad_s", "engine_crank_angle_rad",
-                  "vehicle_resistance_torque_nm", "lockup_impulse_nm"),
-    ENGINE_OUTPUT: ("torque_nm", "crank_angle_rad", "speed_rad_s", "throttle"),
+                  "vehicle_resistance_torque_nm", "lockup_impulse_nm", "step_peak_sync_torque_nm",
+                  "step_peak_sleeve_force_n"),
+    ENGINE_OUTPUT: ("torque_nm", "crank_angle_rad", "speed_rad_s", "throttle",
+                    "table_crank_angle_start_rad", "table_crank_angle_step_rad"),
     ACTUATOR_OUTPUT: ("chamber1_pressure_pa", "chamber2_pressure_pa", "supply_pressure_pa",
                       "exhaust_pressure_pa", "piston_force_n", "force_velocity_gradient_n_s_m",
-                      "sleeve_position_m", "sleeve_velocity_m_s"),
+                      "sleeve_position_m", "sleeve_velocity_m_s", "force_table_step_s"),
     TCU_COMMAND: (),
 }
 #: float64[] fields of PlantState (one entry per DOF)
 PLANT_ARRAYS = ("angle_rad", "speed_rad_s")
+#: float64[] fields of any length whose entries must be finite (in-step events, exchange tables)
+TABLE_ARRAYS: dict[str, tuple[str, ...]] = {
+    PLANT_STATE: ("event_times_s",), ENGINE_OUTPUT: ("table_torque_nm",),
+    ACTUATOR_OUTPUT: ("force_table_n",), TCU_COMMAND: (),
+}
 DOF_COUNTS = (15, 14)           # dct_sim.physics.powertrain.N_OPEN, N_CLOSED
 
 _isfinite = math.isfinite
@@ -61,6 +68,10 @@ def value_problem(topic: str, msg) -> str | None:
         v = getattr(msg, name, 0.0)
         if not _isfinite(v):
             return f"non-finite {name} ({v})"
+    for name in TABLE_ARRAYS.get(topic, ()):
+        for v in getattr(msg, name, ()):
+            if not _isfinite(v):
+                return f"non-finite {name} entry ({v})"
     if topic == PLANT_STATE:
         n = msg.dof_count
         if n not in DOF_COUNTS:

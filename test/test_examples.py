@@ -1,0 +1,60 @@
+"""The example TCUs of examples/ (plain rclpy, copied out of the repository as a user would),
+driven through `dct-sim run --tcu external`: the lockstep one gives exactly our TCU's events
+(same strategy), the free-running one completes a shift in real time; the summary says which
+TCU drove the run (issue 12, docs/TCU_CONTRACT.md)."""
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+
+import pytest
+
+from conftest import REPO, VENV_BIN, no_traceback
+from dct_sim.config import load_config
+from dct_sim.cosim import simulate
+
+pytest.importorskip("dct_interfaces.msg", reason="dct_interfaces not built (run ./setup.sh)")
+
+DCT_SIM = str(VENV_BIN / "dct-sim")
+
+
+@pytest.mark.parametrize("example", ["lockstep_tcu.py", "free_running_tcu.py"])
+def test_example_is_plain_rclpy_and_short(example):
+    text = (REPO / "examples" / example).read_text()
+    assert "dct_sim" not in text.replace("dct-sim run", "")
+    assert len(text.splitlines()) < 80
+
+
+def _run_external(procs, tmp_path, example: str, *extra: str) -> tuple[dict, object]:
+    script = tmp_path / example
+    shutil.copy(REPO / "examples" / example, script)          # as a user copies it
+    tcu = procs.start([sys.executable, str(script)], name=example)
+    summary = tmp_path / "summary.json"
+    run = procs.start([DCT_SIM, "run", "--tcu", "external", "--quiet", "--out",
+                       str(tmp_path / "bag"), "--summary-json", str(summary), *extra],
+                      name="dct-sim-run")
+    assert run.wait(120) == 0, run.describe() + tcu.describe()
+    assert tcu.running(), tcu.describe()                      # it serves the next run too
+    tcu.stop()
+    assert no_traceback([run.stderr(), tcu.stderr()])
+    return json.loads(summary.read_text()), run
+
+
+def test_lockstep_example_gives_our_tcus_events(procs, tmp_path):
+    got, run = _run_external(procs, tmp_path, "lockstep_tcu.py")
+    ref = simulate(load_config()).summary()
+    assert got["tcu"] == "tcu (lockstep)"
+    assert got["events"] == json.loads(json.dumps(ref["events"]))
+    assert got["stick_slip_episodes"] == ref["stick_slip_episodes"]
+
+
+def test_free_running_example_completes_a_shift_in_real_time(procs, tmp_path):
+    got, run = _run_external(procs, tmp_path, "free_running_tcu.py", "--realtime")
+    ref = simulate(load_config()).summary()
+    assert got["tcu"] == "tcu (free-running)"
+    assert got["events"]["lockup_s"] is not None
+    # the command reaches the actuator within a millisecond or so of wall time: the engagement
+    # runs the same course, shifted by at most a few exchange steps
+    assert abs(got["events"]["lockup_s"] - ref["events"]["lockup_s"]) < 0.01, got["events"]
+    assert got["realtime"]["periods"] > 0
