@@ -83,6 +83,19 @@ def summarize_profiles(profile: Path, top: int = 8) -> None:
     print(text)
 
 
+def cpu_seconds(pids: list[int]) -> float:
+    """utime + stime of processes (and their reaped children), from /proc."""
+    tick = os.sysconf("SC_CLK_TCK")
+    total = 0
+    for pid in pids:
+        try:
+            f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        total += int(f[11]) + int(f[12]) + int(f[13]) + int(f[14])
+    return total / tick
+
+
 def stop(procs: list[subprocess.Popen]) -> None:
     for p in procs:
         if p.poll() is None:
@@ -106,6 +119,7 @@ def mode(physics: bool, steps: int, runs: int, fifth: str, env: dict, work: Path
     participants = ["engine", "actuator", "plant", "tcu"] + ([fifth] if fifth != "none" else [])
     nodes = [start(n, off, env, work) for n in participants[:4]]
     rates = []
+    cpu_per_step = mode.cpu_per_step = []
     spies = []
     try:
         for i in range(runs):
@@ -121,8 +135,12 @@ def mode(physics: bool, steps: int, runs: int, fifth: str, env: dict, work: Path
                       f"scenario.exchange_step_s:={h!r}",
                       f"scenario.end_time_s:={(steps - 0.5) * h!r}",
                       "scenario.end_after_lockup_s:=1.0"]
+            pids = [p.pid for p in nodes] + ([rec.pid] if rec else [])
+            time.sleep(3.0)                # the recorder's start-up is not a step's cost
+            cpu0 = cpu_seconds(pids)
             clock = start("sim_clock", params, env, work)
             clock.wait(timeout=600)
+            cpu1 = cpu_seconds(pids)
             text = (work / "sim_clock.log").read_text()
             m = RATE.search(text)
             if clock.returncode != 0 or not m:
@@ -143,8 +161,11 @@ def mode(physics: bool, steps: int, runs: int, fifth: str, env: dict, work: Path
                         spy.kill()
                 spies = []
                 summarize_profiles(profile)
+            per_step = (cpu1 - cpu0) / float(m.group(1))
+            cpu_per_step.append(per_step)
             print(f"  physics {'on ' if physics else 'off'} run {i + 1}: {m.group(1)} steps in "
-                  f"{m.group(2)} s = {rates[-1]:.0f} steps/s", flush=True)
+                  f"{m.group(2)} s = {rates[-1]:.0f} steps/s; participants' CPU "
+                  f"{per_step * 1e6:.0f} us per step (from sim_clock's start: includes its few seconds of joining)", flush=True)
     finally:
         stop(nodes)
     return rates

@@ -696,19 +696,17 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
 
     # -- loop --------------------------------------------------------------------------------
     def _hot_ok(self) -> bool:
-        """May the next wait be on the hot inputs only? Inside a run, while what is missing of
-        the current step is a hot input (not a cold one, nor the node's own ``ready``)."""
+        """May the next wait be on the hot inputs only? Inside a run, while a hot input of the
+        current step is missing: it usually comes last, and the wake-up it causes takes the cold
+        ones too. Only cold inputs (or the node's own ``ready``) missing: wait on everything."""
         if not self.running:
             return False
         flow = self.flow
         have, cold = flow.have, self._cold
-        missing = False
         for t in flow.topics:
-            if t not in have:
-                if t in cold:
-                    return False
-                missing = True
-        return missing
+            if t not in have and t not in cold:
+                return True          # a hot input is still to come (the cold ones come first)
+        return False
 
     def spin(self) -> int:
         self._spinner = spinner = Spinner(self)

@@ -53,7 +53,8 @@ PRODUCER = {PLANT_STATE: "plant", ENGINE_OUTPUT: "engine", ACTUATOR_OUTPUT: "act
             TCU_COMMAND: "tcu"}
 
 FLOW_WINDOW = 48            # steps the plant may run ahead of the recorder's PROGRESS
-PROGRESS_EVERY = 8          # the recorder reports PROGRESS at least every this many steps
+PROGRESS_EVERY = 16         # the recorder reports PROGRESS every this many steps (or sooner
+                            # when the plant is half a window ahead of the last report)
 PENDING_LIMIT = FLOW_WINDOW + 8   # early inputs kept per topic
 HEARTBEAT_PERIOD_S = 0.2
 

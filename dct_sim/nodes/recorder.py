@@ -135,6 +135,7 @@ class Recorder:
         self.h = 0.0
         self.have: dict[int, set[str]] = {}      # step -> topics held (current run)
         self.progress = -1                        # every step <= progress is complete
+        self.newest_step = -1                     # the newest PlantState's step
         self.sent_progress = -1
         self.final_step: int | None = None
         self.prestart: list = []                  # (topic, data, prefix, guid) of a run not started
@@ -290,6 +291,8 @@ class Recorder:
                 return
             if fields[self._ps_dofs] not in (14, 15):
                 return
+            if step > self.newest_step:
+                self.newest_step = step
             if fields[self._ps_final]:
                 self.final_step = step if self.final_step is None else min(self.final_step, step)
         got = self.have.get(step)
@@ -341,6 +344,7 @@ class Recorder:
         self.run_expected = frozenset(t for t in self.P.inputs_of("recorder", tcu_lockstep)
                                       if t in self.expected)
         self.have, self.progress, self.sent_progress, self.final_step = {}, -1, -1, None
+        self.newest_step = -1
         self.producers = {t: ids[r][0] for t, r in self.P.PRODUCER.items() if r in ids}
         self.waiting = False
         early, self.prestart = self.prestart, []
@@ -354,7 +358,11 @@ class Recorder:
         step is complete."""
         if self.run_id is None or self.final_run == self.run_id:
             return
-        if self.progress > self.sent_progress:
+        # PROGRESS when it moved by PROGRESS_EVERY steps, or the plant (newest PlantState) is
+        # half a window ahead of what it was last told: a message every few steps, not each
+        if self.progress > self.sent_progress and (
+                self.progress - self.sent_progress >= self.P.PROGRESS_EVERY
+                or self.newest_step - self.sent_progress >= self.P.FLOW_WINDOW // 2):
             self.sent_progress = self.progress
             self.send(self.P.PROGRESS, self.progress)
         if self.final_step is not None and self.progress >= self.final_step:
