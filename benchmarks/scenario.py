@@ -27,13 +27,21 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-def run_command(dct_sim: str, engine: str, step: list[str]) -> tuple[float, dict]:
+def clean_env() -> dict:
+    """Our environment without what this installation's ROS wheels put in it (library and
+    ament paths, the bootstrapper's flag): another installation must find its own."""
+    drop = {"LD_LIBRARY_PATH", "AMENT_PREFIX_PATH", "CMAKE_PREFIX_PATH", "PYTHONPATH",
+            "VIRTUAL_ENV", "_ROS_WHEELS_BOOTSTRAP_COMPLETE"}
+    return {k: v for k, v in os.environ.items() if k not in drop}
+
+
+def run_command(dct_sim: str, engine: str, step: list[str], env=None) -> tuple[float, dict]:
     with tempfile.TemporaryDirectory(prefix="dct-bench-scenario-") as tmp:
         summary = Path(tmp) / "summary.json"
         t0 = time.perf_counter()
         proc = subprocess.run([dct_sim, "run", "--quiet", "--engine", engine, *step,
                                "--out", str(Path(tmp) / "bag"), "--summary-json", str(summary)],
-                              capture_output=True, text=True)
+                              capture_output=True, text=True, env=env)
         total = time.perf_counter() - t0
         if proc.returncode != 0:
             raise SystemExit(f"{dct_sim} run failed ({proc.returncode}):\n{proc.stdout}{proc.stderr}")
@@ -71,7 +79,7 @@ def main() -> int:
                 f"{steps / dist['wall_time_s']:.0f} steps/s); whole `dct-sim run` {total:.2f} s; "
                 f"summaries equal: {same}")
         if args.vs:
-            other, odist = run_command(args.vs, args.engine, [])
+            other, odist = run_command(args.vs, args.engine, [], clean_env())
             vs_ratio.append(other / total)
             line += (f"\n       --vs {args.vs}: whole command {other:.2f} s, lockstep "
                      f"{odist['wall_time_s']:.3f} s for {odist['sim_time_s'] * 1e3:.1f} ms "

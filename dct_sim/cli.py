@@ -31,7 +31,11 @@ class UserError(Exception):
         self.code = code
 
 
-def _parser() -> argparse.ArgumentParser:
+def _parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The parser; only the chosen command's module is imported (its arguments), so that
+    `dct-sim run` does not pay for SciPy and Matplotlib of the analysis commands."""
+    argv = sys.argv[1:] if argv is None else argv
+    chosen = next((a for a in argv if not a.startswith("-")), None)
     parser = argparse.ArgumentParser(
         prog="dct-sim",
         description="Synchroniser engagement in a dual clutch transmission powertrain: "
@@ -41,7 +45,8 @@ def _parser() -> argparse.ArgumentParser:
     for name, (module, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
         p.set_defaults(_module=module)
-        importlib.import_module(module).add_arguments(p)
+        if name == chosen:
+            importlib.import_module(module).add_arguments(p)
     return parser
 
 
@@ -55,7 +60,7 @@ def default_ros_environment(env: dict | None = None) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     default_ros_environment()
-    args = _parser().parse_args(argv)
+    args = _parser(argv).parse_args(argv)
     from dct_sim.schema import ConfigError
     try:
         return int(importlib.import_module(args._module).run(args) or 0)

@@ -31,7 +31,7 @@ from dct_sim.physics.hydraulics import Actuator, ActuatorInputs
 from dct_sim.physics.numerics import nonfinite_fields, numerical_failure_text
 from dct_sim.physics.plant import BLOCKING, EVENT_CONE_SLIP, EVENT_CONE_STICK, EVENT_NAMES, \
     FREE_FLY_HUB, INDEXING, LOCKED, NEUTRAL, PHASE_NAMES, UNBLOCKING, Plant, PlantInputs
-from dct_sim.physics.tcu import ReferenceTcu, TcuInputs, TcuParams
+from dct_sim.physics.tcu import ReferenceTcu, TcuInputs, TcuParams, tcu_params  # noqa: F401
 
 SCALAR_FIELDS = (
     ("step", np.int64), ("time_s", float), ("phase", np.int8),
@@ -105,11 +105,6 @@ _OPEN_FROM_CLOSED = np.array([i if i < pt.SYNC2 else i - 1 for i in range(len(pt
 def open_vector(values: np.ndarray, locked: bool) -> np.ndarray:
     """15-DOF view of a plant vector: after lockup gear2 and sync2 both take the merged value."""
     return values[_OPEN_FROM_CLOSED] if locked else values
-
-
-def tcu_params(config: SimConfig) -> TcuParams:
-    sc = config.scenario
-    return TcuParams(sc.shift_command_time_s, sc.release_after_lockup_s, sc.target_gear)
 
 
 class RunClock:

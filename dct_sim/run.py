@@ -137,6 +137,16 @@ class NodeSet:
         except (ProcessLookupError, PermissionError):
             pass
 
+    def run_wall_s(self) -> float | None:
+        """The run's wall time as sim_clock reports it (the plant's first to last state), from its
+        last line."""
+        try:
+            text = self.logs["sim_clock"].read_text(errors="replace")
+        except (KeyError, OSError):
+            return None
+        m = re.findall(r"\[\d+ steps in ([0-9.]+) s wall", text)
+        return float(m[-1]) if m else None
+
     def final_reason(self) -> str:
         """sim_clock's own last word from its log ("sim_clock: run N FAILED: <reason> [...]"),
         for when its last status did not reach us (it exits right after publishing it)."""
@@ -412,8 +422,10 @@ def run(args) -> int:
         codes = nodes.poll()
         nodes.stop()
         timeline.mark("bag closed, nodes stopped")
-        wall = (watcher.end_wall or time.monotonic()) - \
-            (watcher.first_running[0] if watcher.first_running else t_start)
+        wall = nodes.run_wall_s()
+        if wall is None:                             # its own figure, else what we saw
+            wall = (watcher.end_wall or time.monotonic()) - \
+                (watcher.first_running[0] if watcher.first_running else t_start)
         status = watcher.final or watcher.last
     except _Interrupted as sig:
         _stop_on_signal(nodes)
@@ -523,12 +535,6 @@ def _report(args, nodes, codes, status, out, engine, h, wall, summary_path, log_
     if failure is not None:
         bag = f"bag {out}" if out.exists() else f"bag {out} (not written)"
         print(f"dct-sim run: failed: {failure}; {bag}; node logs in {log_dir}", file=sys.stderr)
-        return 1
-    if not failed and codes.get("sim_clock") == 0 and (
-            status is None or status.state != status.STATE_DONE):
-        failure = "sim_clock exited without finishing a run (see its log)"
-        print(f"dct-sim run: failed: {failure}; bag {out}; node logs in {log_dir}",
-              file=sys.stderr)
         return 1
     if failed or codes.get("sim_clock") is None:
         reason = status.reason if status is not None and status.reason else \

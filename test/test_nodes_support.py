@@ -13,7 +13,7 @@ from dct_sim import rosenv
 
 NODES = ("engine", "actuator", "plant", "tcu", "sim_clock")
 PARTICIPANTS = ("engine", "actuator", "plant", "tcu")
-RATE = re.compile(r"\[(\d+) steps in ([0-9.]+) s wall, (\d+) steps/s(?:, (\d+) late periods)?\]")
+RATE = re.compile(r"\[(\d+) steps in ([0-9.]+) s wall, (\d+) steps/s(?:, (\d+) late periods)?; [0-9.]+ s from START\]")
 
 
 def node_argv(name: str, *params: str) -> list[str]:

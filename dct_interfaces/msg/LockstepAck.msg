@@ -26,3 +26,4 @@ uint8 phase                   # the plant: synchroniser phase (PlantState.PHASE_
 string note                   # JOIN: a random token of the process (the roster names it); the plant's final ACK: why the run ended
 uint64 foreign_messages       # messages of this run from publishers outside the roster, dropped
 string foreign_publisher      # the last such publisher: "node (topic)", or its GUID if not in the graph
+float64 stepping_wall_s        # the plant's final ACK: wall time from PlantState(0) to the final PlantState

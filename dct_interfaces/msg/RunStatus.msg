@@ -23,3 +23,4 @@ float64 lateness_max_s
 string tcu                    # who drove the run: our `tcu`, a foreign lockstep TCU, or free-running
 uint64 foreign_messages       # messages from publishers outside the roster, dropped (all participants)
 string[] foreign_publishers   # who sent them: "node (topic)"
+float64 stepping_wall_s        # DONE: wall time the plant took from its first to its last state (the run proper)

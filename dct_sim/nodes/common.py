@@ -655,8 +655,13 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
     def _beat(self) -> None:
         if self.running:               # HEARTBEAT.step: steps completed = the next one to do
             self._send_ack(self.P.HEARTBEAT, self.run_id, self.completed + 1)
-        else:
-            self._send_ack(self.P.JOIN, 0, 0, self.token)
+        else:                          # JOIN.step: outputs not yet matched to a full roster
+            self._send_ack(self.P.JOIN, 0, self._unmatched(), self.token)
+
+    def _unmatched(self) -> int:
+        full = self.P.ROLES
+        return sum(1 for _, _, pub, topic in self._outputs
+                   if pub.get_subscription_count() < self.P.consumers(topic, full))
 
     def _end_run(self) -> None:
         if self.run_id is not None and self.run_id not in self._ended_runs:

@@ -88,6 +88,7 @@ class PlantNode(LockstepNode):
         self.lateness = array("d")
         self.late_periods = 0
         self._t0_wall = 0.0
+        self._stepping_wall_s = 0.0
 
     def _on_ack(self, msg) -> None:
         if msg.kind == self.P.PROGRESS and msg.participant == "recorder" and \
@@ -119,6 +120,8 @@ class PlantNode(LockstepNode):
         self.completed = step
         self._send(self._codec.encode(int(round(step * self.h * 1e9)), self.run_id, step,
                                       plant_state_fields(out, final), plant_state_tail(out)))
+        if final:
+            self._stepping_wall_s = time.monotonic() - self._t0_wall
         return final
 
     def _inputs(self, inputs: dict):
@@ -177,6 +180,7 @@ class PlantNode(LockstepNode):
             msg.lateness_max_s = float(a.max())
         else:
             msg.lateness_p50_s = msg.lateness_p99_s = msg.lateness_max_s = 0.0
+        msg.stepping_wall_s = self._stepping_wall_s
 
 
 def main(argv=None) -> None:

@@ -146,6 +146,7 @@ class SimClock(_node_base()):  # type: ignore[misc]
         # participants
         self.seen: dict[str, bool] = {}          # name -> lockstep flag (latest JOIN)
         self.ids: dict[str, tuple[bytes, str]] = {}   # name -> (GUID prefix, token) of its JOIN
+        self.unmatched: dict[str, int] = {}
         self.own_prefix = b""                    # our own statuses come back: not foreign
         self.foreign_here = 0
         self.foreign_by: dict[str, int] = {}     # participants' counts (heartbeats)
@@ -159,6 +160,7 @@ class SimClock(_node_base()):  # type: ignore[misc]
         self.completed: dict[str, int] = {}
         self.started: set[str] = set()
         self.final_step: int | None = None
+        self.stepping_wall_s = 0.0
         self.last_move = 0.0
         self.end_note = ""
         self.phase = 0
@@ -217,6 +219,7 @@ class SimClock(_node_base()):  # type: ignore[misc]
                               self._topic_names.LOCKSTEP_ACK, prefix)
                 return
             self.ids[name] = (prefix, msg.note)
+            self.unmatched[name] = int(msg.step)    # its outputs not yet matched (0: ready)
             self.last_heard[name] = now
             if name not in self.first_seen:
                 self.first_seen[name] = now
@@ -236,9 +239,11 @@ class SimClock(_node_base()):  # type: ignore[misc]
         self.last_heard[name] = now
         self.started.add(name)
         step = int(msg.step)
+
         if kind == P.ACK and name == "plant":
             self.final_step = step          # the plant's ACK: the run's last step
             self.end_note = msg.note
+            self.stepping_wall_s = msg.stepping_wall_s
         if kind in (P.HEARTBEAT, P.ACK, P.PROGRESS):
             if kind == P.HEARTBEAT:
                 step -= 1                    # a heartbeat carries the number of steps completed
@@ -288,6 +293,7 @@ class SimClock(_node_base()):  # type: ignore[misc]
         m.foreign_messages = self.foreign_here + sum(self.foreign_by.values())
         m.foreign_publishers = list(self.foreign_names)
         m.tcu = self.tcu_label()
+        m.stepping_wall_s = self.stepping_wall_s
         self._last_reason = reason
         self._status_pub.publish(m)
 
@@ -306,11 +312,12 @@ class SimClock(_node_base()):  # type: ignore[misc]
 
     def _finish(self, state: int, reason: str) -> int:
         self.state = state
+        end = time.monotonic()
         self.publish_status(reason)
         try:
-            # a dead participant's reader never acknowledges: do not wait long for it
-            self._status_pub.wait_for_all_acked(
-                __import__("rclpy").duration.Duration(seconds=0.3))
+            # delivery over shared memory is immediate; the acknowledgements lag (and a dead or
+            # stopped participant's never come): a short wait, then the log line says it too
+            self._status_pub.wait_for_all_acked(__import__("rclpy").duration.Duration(seconds=0.2))
         except Exception:   # noqa: BLE001
             pass
         if any(self.rejected_by.values()) or any(self.foreign_by.values()):
@@ -323,9 +330,11 @@ class SimClock(_node_base()):  # type: ignore[misc]
         rate = ""
         k = self.plant_step()
         if self.t_run_start is not None and k > 0:
-            wall = time.monotonic() - self.t_run_start
+            from_start = end - self.t_run_start
+            wall = self.stepping_wall_s or from_start     # the plant's: first to last state
             rate = f" [{k + 1} steps in {wall:.3f} s wall, {(k + 1) / wall:.0f} steps/s" \
-                + (f", {self.late[0]} late periods" if self.realtime else "") + "]"
+                + (f", {self.late[0]} late periods" if self.realtime else "") + \
+                f"; {from_start:.3f} s from START]"
         print(f"sim_clock: run {self.run_id} {'done' if state == self._RS.STATE_DONE else 'FAILED'}"
               f": {reason}{rate}", file=stream, flush=True)
         if state == self._RS.STATE_DONE:
@@ -346,7 +355,10 @@ class SimClock(_node_base()):  # type: ignore[misc]
             if len(present) == len(wanted):
                 newest = max(self.first_seen.get(n, t0) for n in wanted)
                 roster = tuple(n for n in wanted if self.seen[n])
-                matched = self._tick_pub.get_subscription_count() >= len(roster)
+                # every tick reader matched and every participant's outputs matched to its
+                # readers (JOIN.step 0), or 2 s more: a smaller roster never looks complete
+                matched = self._tick_pub.get_subscription_count() >= len(roster) and \
+                    all(self.unmatched.get(n, 0) == 0 for n in wanted)
                 if now - newest >= self.settle_s and (matched or now - newest >= 2.0):
                     self.roster = roster
                     self.free = tuple(n for n in wanted if not self.seen[n])

@@ -22,8 +22,7 @@ class TcuNode(LockstepNode):
     def __init__(self):
         super().__init__("tcu", NODE_SECTIONS["tcu"], extra_params=("lockstep", "rate_hz"))
         from dct_interfaces.msg import ActuatorCommand, PlantState
-        from dct_sim.cosim import tcu_params
-        from dct_sim.physics.tcu import ReferenceTcu, TcuInputs
+        from dct_sim.physics.tcu import ReferenceTcu, TcuInputs, tcu_params
         from dct_sim.ros_params import node_parameter
         from dct_sim.topics import PLANT_STATE, TCU_COMMAND, qos_for
         from dct_sim.nodes.wire import codec

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 
-from dct_sim.physics.plant import PHASE_NAMES
+from dct_sim.physics.phases import PHASE_NAMES
 
 _isfinite = math.isfinite
 

@@ -24,9 +24,8 @@ from dct_sim.physics import synchroniser as sy
 from dct_sim.physics.engine import interpolate_table
 from dct_sim.physics.vehicle import resistance_torque_nm
 
-NEUTRAL, DETENT, FREE_FLY_RING, BLOCKING, UNBLOCKING, FREE_FLY_HUB, INDEXING, LOCKED = range(8)
-PHASE_NAMES = ("neutral", "detent", "free_fly_ring", "blocking", "unblocking",
-               "free_fly_hub", "indexing", "locked")
+from dct_sim.physics.phases import (BLOCKING, DETENT, FREE_FLY_HUB, FREE_FLY_RING,  # noqa: F401
+                                    INDEXING, LOCKED, NEUTRAL, PHASE_NAMES, UNBLOCKING)
 
 EVENT_CONE_STICK, EVENT_CONE_SLIP = 8, 9      # PlantState.msg; 0-7: the phase entered
 EVENT_NAMES = PHASE_NAMES + ("cone_stick", "cone_slip")

@@ -16,6 +16,12 @@ class TcuParams:
     target_gear: int
 
 
+def tcu_params(config) -> TcuParams:
+    """The reference TCU's parameters from a validated configuration (``scenario.*``)."""
+    sc = config.scenario
+    return TcuParams(sc.shift_command_time_s, sc.release_after_lockup_s, sc.target_gear)
+
+
 class TcuInputs(NamedTuple):
     time_s: float
     locked: bool
