@@ -34,6 +34,7 @@ from dct_sim.cli import UserError  # noqa: E402
 
 PARTICIPANTS = ("engine", "actuator", "plant", "tcu", "recorder")
 STOP_GRACE_S = 2.0
+FIFO_NODES = ("engine", "actuator", "plant", "tcu", "sim_clock")
 MASTER_SILENCE_S = 4.0          # sim_clock publishes its status every 0.5 s
 DEAD_GRACE_S = 3.0              # a child exited: sim_clock (watching its pid) ends the run
 PHASES = ("neutral", "detent", "free_fly_ring", "blocking", "unblocking", "free_fly_hub",
@@ -58,8 +59,10 @@ def add_arguments(parser) -> None:
                              "lateness (p50/p99/max) go into the summary")
     parser.add_argument("--sched-fifo", type=int, nargs="?", const=50, default=None,
                         metavar="PRIO",
-                        help="run every node under SCHED_FIFO at this priority (default 50; needs "
-                             "root or CAP_SYS_NICE); with --realtime it keeps the periods on time")
+                        help="run the nodes of the step (engine, actuator, plant, tcu, sim_clock) "
+                             "under SCHED_FIFO at this priority and the recorder 10 below it "
+                             "(default 50; needs root or CAP_SYS_NICE); with --realtime it keeps "
+                             "the periods on time")
     parser.add_argument("--exchange-step", "--macro-step", dest="macro_step", type=float,
                         default=None, metavar="S",
                         help="exchange (coupling) step between the nodes in s (default: the "
@@ -94,7 +97,8 @@ class NodeSet:
     """The child processes of one run, each in its own process group."""
 
     def __init__(self, env: dict, log_dir: Path, preexec=None):
-        self.env, self.log_dir, self.preexec = env, log_dir, preexec
+        self.env, self.log_dir = env, log_dir
+        self.preexec = preexec or {}          # node name -> function run in the child
         self.children: dict[str, subprocess.Popen] = {}
         self.logs: dict[str, Path] = {}
 
@@ -103,7 +107,7 @@ class NodeSet:
         with open(log, "wb") as fh:
             self.children[name] = subprocess.Popen(
                 argv, env=self.env, stdin=subprocess.DEVNULL, stdout=fh, stderr=subprocess.STDOUT,
-                start_new_session=True, preexec_fn=self.preexec)
+                start_new_session=True, preexec_fn=self.preexec.get(name))
         self.logs[name] = log
 
     def poll(self) -> dict[str, int]:
@@ -346,7 +350,13 @@ def run(args) -> int:
                                               rosenv.SHM_TRANSPORT[0])}
     os.environ.update({k: env[k] for k in old_env if k in env})
     log_dir = Path(tempfile.mkdtemp(prefix="dct-sim-run-"))
-    nodes = NodeSet(env, log_dir, _preexec_fifo(args.sched_fifo) if args.sched_fifo else None)
+    # SCHED_FIFO for the step's critical path; the recorder (48 steps of slack, chunk
+    # compression in bursts) a little lower, so it runs whenever they sleep and never delays one
+    fifo = None
+    if args.sched_fifo:
+        fifo = {n: _preexec_fifo(args.sched_fifo) for n in FIFO_NODES}
+        fifo["recorder"] = _preexec_fifo(max(args.sched_fifo - 10, 1))
+    nodes = NodeSet(env, log_dir, fifo)
     old_handlers = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     watcher = None
     t_start = time.monotonic()
