@@ -537,13 +537,33 @@ def _remove_bag(out: Path) -> None:
     out.rmdir()
 
 
+def _bag_state(out: Path, recorder_code: int | None, nodes) -> str:
+    """What the bag holds, for the failure line (and in its metadata.yaml): finalized with the
+    run cut short, or -- the recorder died -- cut short with what can be recovered."""
+    from dct_sim.bags.salvage import describe, inspect_cut_short, mark_cut_short
+    if not out.exists():
+        return f"bag {out} (not written)"
+    if recorder_code is not None:
+        said = nodes.tail("recorder", 1).strip()
+        why = said if "error:" in said else (
+            f"recorder killed by signal {-recorder_code}" if recorder_code < 0
+            else f"recorder exited with {recorder_code}")
+        if "error:" in said:          # it said why itself (e.g. no space left on device)
+            return f"bag {out} ({said.split('error: ', 1)[1]})"
+        return f"bag {out} ({describe(mark_cut_short(out, why))}; {why})"
+    found = inspect_cut_short(out)
+    step = "no complete step" if found.last_complete_step is None else \
+        f"complete up to step {found.last_complete_step}"
+    return f"bag {out} (finalized, the run cut short: {step})"
+
+
 def _report(args, nodes, codes, status, out, engine, h, wall, summary_path, log_dir,
             failure: str | None = None) -> int:
     from dct_sim.cosim import summarise
     from dct_sim.reference import format_summary
     failed = {n: c for n, c in codes.items() if c != 0}
     if failure is not None:
-        bag = f"bag {out}" if out.exists() else f"bag {out} (not written)"
+        bag = _bag_state(out, failed.get("recorder"), nodes)
         print(f"dct-sim run: failed: {failure}; {bag}; node logs in {log_dir}", file=sys.stderr)
         return 1
     if failed or codes.get("sim_clock") is None:
@@ -560,12 +580,7 @@ def _report(args, nodes, codes, status, out, engine, h, wall, summary_path, log_
         if numerical:
             who = reason.split(":")[0]              # "numerical failure in <node> at step k"
             reason = reason[len(who) + 1:].strip()
-        if not out.exists():
-            bag = f"bag {out} (not written)"
-        elif "recorder" in dead:
-            bag = f"bag {out} (cut short: the completed chunks are readable)"
-        else:
-            bag = f"bag {out}"
+        bag = _bag_state(out, dead.get("recorder"), nodes)
         print(f"dct-sim run: failed: {who}" + (f": {reason}" if reason else "") + f"; {bag}; "
               f"node logs in {log_dir}", file=sys.stderr)
         for n, c in failed.items():

@@ -296,9 +296,12 @@ def publish_main(argv: list[str] | None = None) -> int:
 
     from dct_sim.nodes import protocol as P
 
+    tokens: dict[str, str] = {}
+
     def on_ack(msg):
         if msg.kind == P.JOIN:
             joined.add(msg.participant)
+            tokens[msg.participant] = msg.note
         elif msg.run_id == args.run_id and msg.kind in (P.ACK, P.PROGRESS, P.HEARTBEAT):
             done = int(msg.step) - (1 if msg.kind == P.HEARTBEAT else 0)
             acked[msg.participant] = max(acked.get(msg.participant, -1), done)
@@ -352,7 +355,15 @@ def publish_main(argv: list[str] | None = None) -> int:
                 tick = LockstepTick()
                 tick.run_id, tick.step, tick.macro_step_s = args.run_id, 0, args.dt
                 tick.end_time_s, tick.end_after_lockup_s = args.steps * args.dt, 1.0
-                tick.command, tick.roster = P.START, sorted(want)
+                # the roster: the participants (by their JOIN token) and this process as the
+                # producer of every data topic (its own publishers' GUID prefix)
+                own = next((bytes(e.endpoint_gid[:12]) for e in
+                            node.get_publishers_info_by_topic(T.PLANT_STATE)
+                            if e.node_name == node.get_name()), b"")
+                producers = [r for r in ("plant", "engine", "actuator", "tcu") if r not in want]
+                tick.command, tick.roster = P.START, sorted(want) + producers
+                tick.roster_ids = [P.roster_id(b"\0" * 12, tokens.get(r, "")) for r in sorted(want)] \
+                    + [P.roster_id(own, "synthetic") for _ in producers]
                 tick_pub.publish(tick)
             if args.lockstep:                      # flow control: the recorder's PROGRESS
                 step_deadline = time.monotonic() + args.step_timeout

@@ -143,6 +143,8 @@ class Recorder:
         self.token = secrets.token_hex(8)         # names this process in the roster
         self.producers: dict[str, bytes] = {}     # topic -> GUID prefix of its roster producer
         self.foreign = 0
+        self.failed: str | None = None            # why writing the bag failed
+        self.run_failed: str | None = None        # the FAILED status of the current run
         self.finished_runs: set[int] = set()   # their late messages are not counted
         self.final_acked_at: float | None = None
         self.final_run: int | None = None
@@ -167,11 +169,29 @@ class Recorder:
                     for t in self.topics}
         self.last_clock_ns = 0
 
-    def close_bag(self) -> None:
-        if self.writer is not None and not self.writer.closed:
-            meta = self.writer.close()
-            self.log.info(f"bag {self.writer.path} closed: {meta.message_count} messages, "
-                          f"{self.writer.chunks_written} chunks")
+    def close_bag(self, cut_short: str | None = None) -> None:
+        """Finalize the bag; ``cut_short``: the run did not end normally (why), which the
+        metadata then says, with what the bag holds of it."""
+        if self.writer is None or self.writer.closed or self.failed is not None:
+            return
+        meta = self.writer.close()
+        if cut_short is not None:
+            from dct_sim.bags.salvage import describe, mark_cut_short
+            found = mark_cut_short(self.writer.path, cut_short, finalized=True)
+            self.log.warning(f"bag {self.writer.path}: {describe(found)} ({cut_short})")
+        self.log.info(f"bag {self.writer.path} closed: {meta.message_count} messages, "
+                      f"{self.writer.chunks_written} chunks")
+
+    def storage_failed(self, err: OSError) -> None:
+        """Writing the bag failed (a full disk, a vanished volume): stop recording; what is on
+        disk stays readable and metadata.yaml says what it holds (if it can still be written)."""
+        from dct_sim.bags.salvage import describe, mark_cut_short
+        why = (err.strerror or str(err)).lower()
+        self.failed = why
+        found = mark_cut_short(self.writer.path, why)
+        print(f"recorder: error: {why} writing {self.writer.path}; {describe(found)}",
+              file=sys.stderr, flush=True)
+        self.done = True
 
     # -- messages -----------------------------------------------------------------------------
     def _make_callback(self, topic: str):
@@ -200,9 +220,12 @@ class Recorder:
                     _serve(srvs)
                 if self.batch_s > 0:
                     time.sleep(self.batch_s)
-                self.drain()
-                self.report_progress()
-                self.housekeeping()
+                try:
+                    self.drain()
+                    self.report_progress()
+                    self.housekeeping()
+                except OSError as err:
+                    self.storage_failed(err)
         finally:
             gc.destroy()
 
@@ -310,7 +333,7 @@ class Recorder:
         self.progress = p
 
     def _write(self, cid: int, stamp: int, data: bytes, info) -> None:
-        if self.writer is None or self.writer.closed:
+        if self.writer is None or self.writer.closed or self.failed is not None:
             return
         pub_ns = seq = 0
         if info:
@@ -339,6 +362,13 @@ class Recorder:
                 self._finish_run()
                 if self.done:
                     return
+            else:                              # a new master while our run never ended: never
+                self.finished_runs.add(self.run_id)    # two runs in one bag
+                self.close_bag(cut_short=f"run {self.run_id} never ended: run {tick.run_id} "
+                               "started (sim_clock restarted?)")
+                self.bag_index += 1
+                self._open_bag(f"{self.base_path}_{self.bag_index}")
+                self.log.info(f"run {tick.run_id} goes to {self.writer.path}")
         self.run_id, self.h = tick.run_id, tick.macro_step_s
         tcu_lockstep = "tcu" in tick.roster
         self.run_expected = frozenset(t for t in self.P.inputs_of("recorder", tcu_lockstep)
@@ -384,7 +414,15 @@ class Recorder:
                 and self.final_run != st.run_id and st.run_id not in self.finished_runs:
             # the run failed mid-way (a dead or failing participant): every completed step is
             # on file; keep recording for final_linger_s (sim_clock's own FAILED status comes
-            # after a participant's), then close the bag as after a final tick
+            # after a participant's), then close the bag as after a final tick -- saying so
+            from rclpy.serialization import deserialize_message
+            from dct_interfaces.msg import RunStatus
+            try:
+                reason = deserialize_message(data, RunStatus).reason
+            except Exception:   # noqa: BLE001
+                reason = ""
+            if st.state == STATE_FAILED:
+                self.run_failed = f"run {st.run_id} failed: {reason or 'no reason given'}"
             self.final_run = st.run_id
             self.final_acked_at = time.monotonic()
             self.writer.flush()
@@ -394,11 +432,12 @@ class Recorder:
             self.finished_runs.add(self.run_id)
         self.final_acked_at = None
         self._finish_requested = False
+        failed, self.run_failed = self.run_failed, None
         if self.after_final == "exit":
-            self.close_bag()
+            self.close_bag(cut_short=failed)
             self.done = True
             return
-        self.close_bag()
+        self.close_bag(cut_short=failed)
         self.bag_index += 1
         self._open_bag(f"{self.base_path}_{self.bag_index}")
         self.have.clear()
@@ -534,6 +573,8 @@ def main(argv: list[str] | None = None) -> int:
         heartbeat.start()
         try:
             rec.spin(lambda: stop["signal"] is None and rclpy.ok())
+            if rec.failed is not None:
+                rc = 1
         finally:
             heartbeat.stop()
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -544,7 +585,10 @@ def main(argv: list[str] | None = None) -> int:
                 rec.drain()
             except Exception:  # noqa: BLE001 - the context may be gone; keep what we have
                 pass
-            rec.close_bag()
+            open_run = rec.lockstep and rec.run_id is not None and rec.final_run != rec.run_id \
+                and rec.run_id not in rec.finished_runs
+            rec.close_bag(cut_short=f"recorder stopped (SIGINT/SIGTERM) during run {rec.run_id}"
+                          if open_run else rec.run_failed)
             try:
                 rec.send(KIND_LEAVE)
                 time.sleep(0.05)       # let DDS deliver it before the participant goes away
