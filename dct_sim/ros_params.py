@@ -18,6 +18,14 @@ that names no declared parameter is refused the same way (a typo must not be ign
 
 Parameters are declared with ``dynamic_typing`` so that ``-p scenario.end_time_s:=1`` (an
 integer) reaches the schema, which accepts integers for float fields and refuses the reverse.
+
+Every parameter declared here is **read-only** (``ParameterDescriptor.read_only``): the values
+are read once, at start-up, into the configuration the node runs with, so a later
+``ros2 param set`` could never take effect. rclpy then refuses the set (``successful: false``,
+reason ``Trying to set a read-only parameter: NAME.``) instead of answering "successful" and
+ignoring it; the descriptor's description says how to change it (restart the node with
+``-p NAME:=VALUE`` or ``--params-file``). Tested with a real node and a real SetParameters
+call: ``test/test_hardening.py::test_parameter_set_on_a_running_node_is_refused_read_only``.
 """
 from __future__ import annotations
 
@@ -129,9 +137,17 @@ def unknown_overrides(overrides: Iterable[str], declared: Iterable[str]) -> list
 
 # --------------------------------------------------------------------------- rclpy side
 
-def _dynamic(description: str = ""):
+START_ONLY_NOTE = ("read-only: read once at start-up; to change it restart the node with "
+                   "-p NAME:=VALUE or --params-file")
+
+
+def start_only_descriptor(description: str = ""):
+    """Descriptor of a parameter that takes effect at start only: read-only (a later set is
+    refused with the reason) and dynamically typed (the schema checks the type)."""
     from rcl_interfaces.msg import ParameterDescriptor
-    return ParameterDescriptor(dynamic_typing=True, description=description)
+    text = f"{description} ({START_ONLY_NOTE})" if description else START_ONLY_NOTE
+    return ParameterDescriptor(dynamic_typing=True, read_only=True, description=text)
+
 
 
 def declare_config(node, sections: Iterable[str], extra: Iterable[str] = ()):
@@ -143,13 +159,13 @@ def declare_config(node, sections: Iterable[str], extra: Iterable[str] = ()):
     from dct_sim.config import default_scenario_path, load_config
     sections = tuple(sections)
     path = node.declare_parameter(CONFIG_FILE, str(default_scenario_path()),
-                                  _dynamic("scenario file (config/scenario_paper.yaml)")).value
+                                  start_only_descriptor("scenario file (config/scenario_paper.yaml)")).value
     if not isinstance(path, str) or not path:
         raise ConfigError(f"node {node.get_name()}: ROS parameter", CONFIG_FILE, path,
                           "a path to a scenario YAML file")
     config = load_config(Path(path))
     params = section_parameters(config, sections)
-    declared = node.declare_parameters("", [(name, default, _dynamic()) for name, _s, _p, default
+    declared = node.declare_parameters("", [(name, default, start_only_descriptor()) for name, _s, _p, default
                                             in params])
     values = {p.name: p.value for p in declared}
     overridden = {name for name, _s, _p, default in params if plain(values[name]) != default}
@@ -168,7 +184,7 @@ def node_parameter(node, name: str, default: Any, expected: str, check=None, des
     """Declare one of a node's own parameters and return its value, refusing a bad one with a
     :class:`ConfigError` (``check(value) -> bool``; ``default``'s type is required, except that
     an int is accepted for a float)."""
-    value = plain(node.declare_parameter(name, default, _dynamic(description)).value)
+    value = plain(node.declare_parameter(name, default, start_only_descriptor(description)).value)
     ok = True
     if isinstance(default, bool):
         ok = isinstance(value, bool)

@@ -208,7 +208,12 @@ def main(argv: list[str] | None = None) -> int:
     node = None
     try:
         node = rclpy.create_node("replay")
-        p = node.declare_parameter
+        from rcl_interfaces.msg import ParameterDescriptor
+        from dct_sim.ros_params import START_ONLY_NOTE
+
+        def p(name, default):          # read at start only: a later set is refused
+            return node.declare_parameter(
+                name, default, ParameterDescriptor(read_only=True, description=START_ONLY_NOTE))
         bag = str(p("bag_path", "").value)
         if not bag:
             print("replay: error: parameter bag_path is required", file=sys.stderr)
