@@ -7,6 +7,21 @@ A scenario file (e.g. ``config/scenario_paper.yaml``) has two top-level keys:
 
 Everything is validated into typed records before anything runs; the first problem raises
 :class:`~dct_sim.schema.ConfigError` naming the file, the key, the value and what was expected.
+
+Limits on what is read (one line each, exit 2; docs/RELIABILITY.md, "hostile inputs"):
+
+* only regular files (``/dev/zero``, a FIFO or a directory is refused before a byte is read),
+  at most :data:`MAX_CONFIG_BYTES` each (refused from the size alone), UTF-8 (the line of the
+  first bad byte is named);
+* YAML nested at most :data:`MAX_NESTING` deep, no aliases (``*name``: no exponential
+  expansion), no duplicate key in a mapping (the key and both lines are named), integers of
+  at most 64 bits;
+* ``include:`` files inside the scenario file's own folder (after resolving symlinks); a file
+  outside is refused without being opened, so an error never shows another file's contents;
+* at most :data:`MAX_STEPS` steps of any step size in the configuration (every field named
+  ``*_step_s``: the coupling step and the internal sub-steps) over ``end_time_s``;
+* cross-field checks (:func:`_check_consistency`): the engine speed matches the wheel speed
+  through 3rd gear, and the run ends after the actuation starts (else nothing would move).
 """
 from __future__ import annotations
 
@@ -93,30 +108,106 @@ def default_scenario_path() -> Path:
     return config_dir() / "scenario_paper.yaml"
 
 
+#: limits on configuration files (module doc); generous for any real configuration
+MAX_CONFIG_BYTES = 1 << 20          # 1 MiB per file (the shipped ones are < 6 kB)
+MAX_NESTING = 32                    # YAML collections inside collections (shipped: 4)
+MAX_INT = 2 ** 63 - 1               # integers: 64-bit, as ROS parameters
+MAX_STEPS = 10_000_000              # steps of any *_step_s over end_time_s (paper: 40 000)
+
+
 class _Loader(yaml.SafeLoader):
     """Safe loader that also reads YAML 1.2 floats such as 1e9 and 1.4e9 as numbers
-    (PyYAML's YAML 1.1 rules would silently make them strings)."""
+    (PyYAML's YAML 1.1 rules would silently make them strings), and enforces the limits of
+    the module doc (nesting, aliases, duplicate keys, integer size)."""
+
+    source = "?"
+    _depth = 0
+
+    def _refuse(self, node_or_event, what, value, expected):
+        mark = getattr(node_or_event, "start_mark", None)
+        where = f"line {mark.line + 1}" if mark is not None else "?"
+        raise ConfigError(self.source, f"{where}{': ' + what if what else ''}", value, expected)
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            self._refuse(event, "", f"*{event.anchor}", "no YAML aliases (write the value out)")
+        self._depth += 1
+        try:
+            if self._depth > MAX_NESTING:
+                self._refuse(self.peek_event(), "", "<nesting>",
+                             f"collections nested at most {MAX_NESTING} deep")
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            first: dict = {}
+            for key_node, _value in node.value:
+                if isinstance(key_node, yaml.ScalarNode):
+                    k = (key_node.tag, key_node.value)
+                    if k in first:
+                        self._refuse(key_node, key_node.value, "<duplicate key>",
+                                     f"each key once in a mapping (first at line {first[k]})")
+                    first[k] = key_node.start_mark.line + 1
+        return super().construct_mapping(node, deep=deep)
+
+    def construct_bounded_int(self, node):
+        digits = node.value.lstrip("+-").replace("_", "")
+        if len(digits) > 24:            # before converting: int() of a huge string is slow
+            self._refuse(node, "", f"<integer of {len(digits)} digits>",
+                         f"an integer of at most 64 bits (|n| <= {MAX_INT})")
+        value = self.construct_yaml_int(node)
+        if abs(value) > MAX_INT:
+            self._refuse(node, "", value, f"an integer of at most 64 bits (|n| <= {MAX_INT})")
+        return value
 
 
 _Loader.add_implicit_resolver(
     "tag:yaml.org,2002:float",
     re.compile(r"""^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"""),
     list("-+0123456789."))
+_Loader.add_constructor("tag:yaml.org,2002:int", _Loader.construct_bounded_int)
 
 
 def _read_yaml(path: Path, source: str) -> Any:
+    from dct_sim.safe_io import InputFileError, decode_utf8, read_bounded_bytes
     try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise ConfigError(source, "file", str(path), "an existing YAML file") from None
-    except OSError as err:
-        raise ConfigError(source, "file", str(path), f"a readable file ({err.strerror})") from None
+        text = decode_utf8(read_bounded_bytes(path, MAX_CONFIG_BYTES), path)
+    except InputFileError as err:
+        detail = str(err).split(": ", 1)[1] if str(err).startswith(f"{path}: ") else str(err)
+        if detail == "no such file":
+            raise ConfigError(source, "file", str(path), "an existing YAML file") from None
+        raise ConfigError(source, "file", str(path), f"a readable YAML file ({detail})") from None
+    loader = _Loader(text)
+    loader.source = str(path)
     try:
-        return yaml.load(text, Loader=_Loader)
+        return loader.get_single_data()
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark else "?"
-        raise ConfigError(str(path), where, getattr(err, "problem", str(err)), "valid YAML") from None
+        problem = getattr(err, "problem", None) or str(err).splitlines()[0]
+        raise ConfigError(str(path), where, problem, "valid YAML") from None
+    except RecursionError:              # not reached with MAX_NESTING; never a traceback
+        raise ConfigError(str(path), "?", "<nesting>", "less deeply nested YAML") from None
+    finally:
+        loader.dispose()
+
+
+def _include_path(folder: Path, name: str, source: str, key: str) -> Path:
+    """``folder / name`` if it stays inside ``folder`` (symlinks resolved); never opened
+    otherwise, so no error can show another file's contents."""
+    if "\0" in name:
+        raise ConfigError(source, key, name, "a file name")
+    candidate = folder / name
+    root = folder.resolve()
+    try:
+        candidate.resolve().relative_to(root)
+    except ValueError:
+        raise ConfigError(source, key, name, f"a file inside the scenario's folder {root} "
+                          "(an include may not leave it)") from None
+    return candidate
 
 
 def load_config(path: str | os.PathLike | None = None) -> SimConfig:
@@ -144,7 +235,7 @@ def load_config(path: str | os.PathLike | None = None) -> SimConfig:
         name = include[section]
         if not isinstance(name, str):
             raise ConfigError(source, f"include.{section}", name, "a YAML file name")
-        section_path = (path.parent / name)
+        section_path = _include_path(path.parent, name, source, f"include.{section}")
         records[section] = build(cls, _read_yaml(section_path, source), str(section_path))
     if "scenario" not in top:
         raise ConfigError(source, "scenario", "<missing>", "a mapping (ScenarioParams)")
@@ -153,8 +244,43 @@ def load_config(path: str | os.PathLike | None = None) -> SimConfig:
     return SimConfig(source=source, scenario=scenario, **records)
 
 
+def step_count_problem(end_time_s: float, step_s: float) -> str | None:
+    """What ``step_s`` should be when ``end_time_s / step_s`` exceeds :data:`MAX_STEPS`
+    (an "expected ..." text), else None."""
+    n = end_time_s / step_s
+    if n > MAX_STEPS:
+        return (f"a step giving at most {MAX_STEPS:.0e} steps to end_time_s = {end_time_s:g} s "
+                f"(this one gives {n:.3g}), i.e. at least {end_time_s / MAX_STEPS:.3g} s")
+    return None
+
+
+def _step_fields(record: Any, prefix: str) -> list[tuple[str, float]]:
+    """(dotted name, value) of every ``*_step_s`` field of a record, nested ones included."""
+    out = []
+    for f in dataclasses.fields(record):
+        v = getattr(record, f.name)
+        if dataclasses.is_dataclass(v):
+            out += _step_fields(v, f"{prefix}.{f.name}")
+        elif f.name.endswith("_step_s") and isinstance(v, (int, float)):
+            out.append((f"{prefix}.{f.name}", float(v)))
+    return out
+
+
 def _check_consistency(scenario: ScenarioParams, records: dict, source: str) -> None:
-    """Checks that span sections: the engine speed must match wheel speed x 3rd-gear ratio."""
+    """Checks that span sections: the number of steps of every step size, the run ending after
+    the actuation, the engine speed matching wheel speed x 3rd-gear ratio."""
+    end = scenario.end_time_s
+    for name, step in _step_fields(scenario, "scenario") + [
+            item for sec, rec in records.items() for item in _step_fields(rec, sec)]:
+        problem = step_count_problem(end, step) if step > 0 else None
+        if problem:
+            raise ConfigError(source, name, step, problem)
+    actuation_s = scenario.shift_command_time_s + records["hydraulics"].solenoid_delay_s
+    if end <= actuation_s:
+        raise ConfigError(source, "scenario.end_time_s", end,
+                          f"a time after the actuation at shift_command_time_s + "
+                          f"hydraulics.solenoid_delay_s = {actuation_s:g} s (else the sleeve "
+                          "never moves)")
     from dct_sim.physics.powertrain import overall_ratio_gear3
     expected = scenario.initial_wheel_speed_rad_s * overall_ratio_gear3(records["powertrain"])
     if abs(scenario.initial_engine_speed_rad_s - expected) > 0.005 * expected:

@@ -53,6 +53,17 @@ def run(args) -> int:
         raise UserError(f"--out {out}: exists and is not a directory")
     if args.macro_step is not None and not (0 < args.macro_step <= 1e-2):
         raise UserError(f"--macro-step {args.macro_step}: expected a step in (0, 0.01] s")
+    from dct_sim.config import step_count_problem
+    h = args.macro_step if args.macro_step is not None else config.scenario.macro_step_s
+    if step_count_problem(config.scenario.end_time_s, h):
+        raise UserError(f"--macro-step {h}: expected "
+                        f"{step_count_problem(config.scenario.end_time_s, h)}")
+    from dct_sim.safe_io import InputFileError, check_output_file
+    try:                                # writable before the run, not after it
+        for name in ("timeseries.npz", "summary.json"):
+            check_output_file(out / name, "--out")
+    except InputFileError as err:
+        raise UserError(str(err)) from None
     try:
         # non-finite values are detected and reported (FloatingPointError below): numpy's
         # overflow warnings on the way there would only add lines

@@ -204,10 +204,19 @@ def run(args) -> int:
         raise UserError(f"--macro-step {h}: expected a step in (0, 0.01] s")
     if h > sc.end_time_s:
         raise UserError(f"--macro-step {h}: expected at most end_time_s ({sc.end_time_s} s)")
+    from dct_sim.config import step_count_problem
+    if step_count_problem(sc.end_time_s, h):
+        raise UserError(f"--macro-step {h}: expected {step_count_problem(sc.end_time_s, h)}")
     out = Path(args.out) if args.out else \
         Path("bags") / f"{datetime.now().strftime('%Y%m%d-%H%M%S')}-{engine}"
     replace = check_output_path(out, getattr(args, "force", False))   # before any node starts
     summary_path = Path(args.summary_json) if args.summary_json else None
+    if summary_path is not None:                    # writable, checked before any node starts
+        from dct_sim.safe_io import InputFileError, check_output_file
+        try:
+            check_output_file(summary_path, "--summary-json", not_inside=out)
+        except InputFileError as err:
+            raise UserError(str(err)) from None
 
     domain_id = None
     if os.environ.get("ROS_DOMAIN_ID", "").strip():

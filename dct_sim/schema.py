@@ -19,7 +19,16 @@ class ConfigError(ValueError):
 
     def __init__(self, source: str, key: str, value: Any, expected: str):
         self.source, self.key, self.value, self.expected = source, key, value, expected
-        super().__init__(f"{source}: {key} = {value!r}: expected {expected}")
+        super().__init__(f"{source}: {key} = {_short_repr(value)}: expected {expected}")
+
+
+def _short_repr(value: Any, limit: int = 120) -> str:
+    """``repr(value)``, cut to ``limit`` characters (one bounded line, whatever was read)."""
+    try:
+        text = repr(value)
+    except ValueError:                  # e.g. an int too long for str()
+        return f"<{type(value).__name__}>"
+    return text if len(text) <= limit else f"{text[:limit - 20]}... ({len(text)} chars)"
 
 
 def spec(unit: str = "", *, positive: bool = False, nonnegative: bool = False,
@@ -58,6 +67,8 @@ def _check_scalar(ftype: Any, value: Any, source: str, key: str, meta: Mapping[s
             raise ConfigError(source, key, value, _describe(ftype))
         if ftype is int and not isinstance(value, int):
             raise ConfigError(source, key, value, "an integer")
+        if isinstance(value, int) and abs(value) > 2 ** 63 - 1:   # float(value) would overflow
+            raise ConfigError(source, key, value, "an integer of at most 64 bits")
         if not math.isfinite(value):
             raise ConfigError(source, key, value, "a finite number")
         unit = f" {meta['unit']}" if meta.get("unit") else ""
