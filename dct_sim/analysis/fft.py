@@ -230,13 +230,13 @@ def nearest(freq_hz: float, modes: list[tuple[str, float]], orders: list[tuple[s
 def analyse(bag: str, windows: list[str], config: str | None = None, units: str = "um",
             min_window_s: float = 0.02, detrend_order: int = 3, max_peaks: int = 6,
             threshold: float = 0.05, split_hz: float | None = 500.0, run_id: int | None = None, with_spectra: bool = False,
-            orders: str = "auto") -> dict[str, Any]:
+            orders: str = "auto", allow_partial: bool = False) -> dict[str, Any]:
     import numpy as np
 
     from dct_sim.analysis import vibration as vib
 
     try:
-        series = vib.load_plant_series(bag, run_id)
+        series = vib.load_plant_series(bag, run_id, allow_partial=allow_partial)
     except vib.AnalysisError as err:
         raise UserError(str(err)) from None
     radius, radius_src = vib.pitch_radius_m(config) if units == "um" else (None, "")
@@ -368,6 +368,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--orders", choices=("auto", "on", "off"), default="auto",
                         help="match firing orders: auto = when the engine model is harmonic")
     parser.add_argument("--run-id", type=int, help="run to analyse (default: the longest)")
+    from dct_sim.bags.verify import add_allow_partial_argument
+    add_allow_partial_argument(parser)
 
 
 def run(args) -> int:
@@ -378,7 +380,8 @@ def run(args) -> int:
                   min_window_s=args.min_window, detrend_order=args.detrend_order,
                   max_peaks=args.peaks, threshold=args.threshold, run_id=args.run_id,
                   split_hz=args.split or None,
-                  with_spectra=bool(args.out), orders=args.orders)
+                  with_spectra=bool(args.out), orders=args.orders,
+                  allow_partial=args.allow_partial)
     if args.out:
         _write_out(res, Path(args.out))
     if args.json:

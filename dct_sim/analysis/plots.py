@@ -236,24 +236,25 @@ def _fig_spectra(plt, runs, results, out: Path, fmax: float | None, name: str,
     return path
 
 
-def make_figures(bags: list[str], out_dir: str | os.PathLike, config: str | None = None
-                 ) -> list[Path]:
+def make_figures(bags: list[str], out_dir: str | os.PathLike, config: str | None = None,
+                 allow_partial: bool = False) -> list[Path]:
     from dct_sim.analysis import fft
     from dct_sim.analysis import vibration as vib
 
     out = Path(out_dir)
+    runs = []
+    results = []
+    for b in bags:                      # every bag verified and read before anything is written
+        try:
+            runs.append(vib.load_plant_series(b, allow_partial=allow_partial))
+        except vib.AnalysisError as err:
+            raise UserError(str(err)) from None
+        results.append(fft.analyse(b, ["sync", "indexing"], config=config, with_spectra=True,
+                                   allow_partial=allow_partial))
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise UserError(f"cannot create {out}: {err.strerror}") from None
-    runs = []
-    results = []
-    for b in bags:
-        try:
-            runs.append(vib.load_plant_series(b))
-        except vib.AnalysisError as err:
-            raise UserError(str(err)) from None
-        results.append(fft.analyse(b, ["sync", "indexing"], config=config, with_spectra=True))
     modes, _ = fft.eigen_modes(config, locked=False)
     plt = _mpl()
     return [
@@ -273,11 +274,13 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", required=True, metavar="DIR", help="directory for the PNGs")
     parser.add_argument("--config", help="scenario file for R_I and eigen-modes "
                                          "(default: the paper's scenario)")
+    from dct_sim.bags.verify import add_allow_partial_argument
+    add_allow_partial_argument(parser)
 
 
 def run(args) -> int:
     bags = [args.bag] + ([args.compare] if args.compare else [])
-    paths = make_figures(bags, args.out, config=args.config)
+    paths = make_figures(bags, args.out, config=args.config, allow_partial=args.allow_partial)
     for p in paths:
         print(p)
     return 0

@@ -88,18 +88,30 @@ class PlantSeries:
         return out
 
 
-def load_plant_series(bag_path: str | os.PathLike, run_id: int | None = None) -> PlantSeries:
-    """Read /dct/plant/state (and the engine model from /dct/engine/output) from a bag."""
-    import numpy as np
-
-    from dct_sim.bags.reader import BagReadError, BagReader
-    from dct_sim.topics import ENGINE_OUTPUT, PLANT_STATE
+def load_plant_series(bag_path: str | os.PathLike, run_id: int | None = None,
+                      allow_partial: bool = False) -> PlantSeries:
+    """Read /dct/plant/state (and the engine model from /dct/engine/output) from a bag,
+    verified first (``dct_sim.bags.verify.open_bag``: a damaged bag is refused in one line
+    unless ``allow_partial``)."""
+    from dct_sim.bags.reader import BagReadError
+    from dct_sim.bags.verify import open_bag
 
     try:
-        reader = BagReader(bag_path)
-        topics = reader.topics()
+        reader = open_bag(bag_path, allow_partial=allow_partial)
+        return _plant_series(reader, bag_path, run_id)
     except BagReadError as err:
         raise AnalysisError(str(err)) from None
+    except AttributeError as err:       # a message definition that lacks a field we read
+        raise AnalysisError(f"{bag_path}: a recorded message lacks a field this dct_sim "
+                            f"reads ({err})") from None
+
+
+def _plant_series(reader, bag_path, run_id: int | None) -> PlantSeries:
+    import numpy as np
+
+    from dct_sim.topics import ENGINE_OUTPUT, PLANT_STATE
+
+    topics = reader.topics()
     if PLANT_STATE not in topics:
         raise AnalysisError(f"{bag_path}: no {PLANT_STATE} topic in the bag")
     rows: dict[int, list] = {}

@@ -258,8 +258,15 @@ class BagMetadata:
             text = path.read_text(encoding="utf-8")
         except OSError as err:
             raise MetadataError(f"{path}: {err.strerror or err}") from None
+        except UnicodeDecodeError as err:
+            raise MetadataError(f"{path}: not UTF-8 text (byte offset {err.start})") from None
         try:
             data = yaml.safe_load(text)
-        except yaml.YAMLError as err:
-            raise MetadataError(f"{path}: not YAML: {err}") from None
-        return cls.from_dict(data)
+        except (yaml.YAMLError, RecursionError) as err:
+            mark = getattr(err, "problem_mark", None)
+            raise MetadataError(f"{path}: not YAML" + (f" (line {mark.line + 1})" if mark
+                                                       else "")) from None
+        try:
+            return cls.from_dict(data)
+        except MetadataError as err:
+            raise MetadataError(f"{path}: {err}") from None

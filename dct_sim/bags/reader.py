@@ -5,9 +5,17 @@
 so a file that was cut short (recorder killed) still yields every complete chunk; the reader
 then sets :attr:`BagReader.truncated`. :meth:`BagReader.decoded` decodes with
 ``mcap_ros2`` from the schemas stored in the file (no ROS installation needed).
+
+This reader is lenient: it reads what it can (the recorder's own bookkeeping and ``dct-sim
+run``'s summary of a bag it just recorded use it so). Analysis of a bag a user names goes
+through :func:`dct_sim.bags.verify.open_bag`, which verifies CRCs, records, schemas and
+metadata first and refuses a damaged bag in one line (or, with ``allow_partial``, limits this
+reader to the verified part with ``byte_limits``).
 """
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import struct
 from dataclasses import dataclass, field
@@ -24,6 +32,10 @@ from dct_sim.topics import QosSpec
 
 class BagReadError(Exception):
     """Not a bag, or a bag this reader cannot read (one-line message for the user)."""
+
+
+class BagCorruptError(BagReadError):
+    """A bag that is damaged, cut short or foreign (``dct_sim.bags.verify``): one line."""
 
 
 @dataclass
@@ -48,12 +60,24 @@ class BagMessage:
 
 
 class BagReader:
-    def __init__(self, path: str | os.PathLike):
+    """``files``: read these instead of those metadata.yaml lists (metadata.yaml not read);
+    ``byte_limits``: read each listed file only up to that offset (the verified part);
+    ``validate_crcs``: check chunk CRCs while reading (a mismatch ends the file there, as a
+    cut would: use :func:`dct_sim.bags.verify.open_bag` to be told)."""
+
+    def __init__(self, path: str | os.PathLike, files: list[Path] | None = None,
+                 byte_limits: dict[Path, int] | None = None, validate_crcs: bool = False):
         p = Path(path)
         if not p.exists():
             raise BagReadError(f"{p}: no such bag")
         self.metadata: BagMetadata | None = None
-        if p.is_dir():
+        self.byte_limits = dict(byte_limits or {})
+        self.validate_crcs = validate_crcs
+        self.check = None                   # the BagCheck when opened by verify.open_bag
+        if files is not None:
+            self.path = p if p.is_dir() else p.parent
+            files = [Path(f) for f in files]
+        elif p.is_dir():
             self.path = p
             if (p / "metadata.yaml").exists():
                 try:
@@ -95,8 +119,10 @@ class BagReader:
         channels: dict[int, Channel] = {}
         collect = self._topics if self._topics is not None else {}
         for path in self.files:
-            with open(path, "rb") as fh:
-                reader = StreamReader(fh, emit_chunks=False)
+            with open(path, "rb") as raw:
+                limit = self.byte_limits.get(path)
+                fh = io.BytesIO(raw.read(limit)) if limit is not None else raw
+                reader = StreamReader(fh, emit_chunks=False, validate_crcs=self.validate_crcs)
                 try:
                     for rec in reader.records:
                         if isinstance(rec, Schema):
@@ -146,14 +172,26 @@ class BagReader:
         for ch, sch, msg in self._records(True, want):
             dec = decoders.get(ch.id)
             if dec is None:
-                dec = factory.decoder_for(ch.message_encoding, sch)
+                try:                    # (the vendored rosidl parser prints its errors)
+                    with contextlib.redirect_stderr(io.StringIO()):
+                        dec = factory.decoder_for(ch.message_encoding, sch)
+                except Exception as err:        # noqa: BLE001 - a schema that does not parse
+                    raise BagCorruptError(f"{self.path}: the schema of {ch.topic} cannot be "
+                                          f"parsed ({type(err).__name__})") from None
                 if dec is None:
                     raise BagReadError(
                         f"cannot decode {ch.topic}: encoding {ch.message_encoding!r}, "
                         f"schema {sch.encoding if sch else None!r}")
                 decoders[ch.id] = dec
+            try:
+                obj = dec(msg.data)
+            except Exception as err:            # noqa: BLE001 - garbage of any shape
+                raise BagCorruptError(
+                    f"{self.path}: a {ch.topic} message (log time {msg.log_time} ns, sequence "
+                    f"{msg.sequence}) does not decode with its schema "
+                    f"({type(err).__name__}: {str(err)[:120]})") from None
             yield (BagMessage(ch.topic, sch.name if sch else "", msg.log_time, msg.publish_time,
-                              msg.sequence, msg.data), dec(msg.data))
+                              msg.sequence, msg.data), obj)
 
     def count(self, topics: Iterable[str] | None = None) -> dict[str, int]:
         """Messages per topic, counted by reading the file(s)."""

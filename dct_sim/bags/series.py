@@ -41,7 +41,8 @@ def _stamp_ns(msg) -> int:
 
 
 def read_run(path: str | os.PathLike, run_id: int | None = None,
-             macro_step_s: float | None = None) -> dict:
+             macro_step_s: float | None = None, verify: bool = False,
+             allow_partial: bool = False) -> dict:
     """``{"run_id", "steps": {topic: {step: msg}}, "runs": [run ids in order]}``.
 
     A message is taken as the nodes take it (``dct_sim.nodes.validation``): the first one of
@@ -51,10 +52,30 @@ def read_run(path: str | os.PathLike, run_id: int | None = None,
     takes only inputs of its current step or the next one; if no message of that step was,
     the first valid one). Anything else on the topics (a foreign node's bad messages, which
     the recorder records as well) is skipped. The default run is the last one that has a
-    complete step 0."""
+    complete step 0.
+
+    ``verify``: open the bag with :func:`dct_sim.bags.verify.open_bag` (CRCs, records,
+    schemas; refused in one line, or read up to its first damage with ``allow_partial``);
+    else leniently (what ``dct-sim run`` does with the bag it has just recorded). Any read
+    problem is a :class:`SeriesError` (one line)."""
+    from dct_sim.bags.reader import BagReadError
+    try:
+        return _read_run(path, run_id, macro_step_s, verify, allow_partial)
+    except BagReadError as err:
+        raise SeriesError(str(err)) from None
+    except AttributeError as err:       # a message definition that lacks a field we read
+        raise SeriesError(f"{path}: a recorded message lacks a field this dct_sim reads "
+                          f"({err})") from None
+
+
+def _read_run(path, run_id, macro_step_s, verify, allow_partial) -> dict:
     from dct_sim.bags.reader import BagReader
     from dct_sim.nodes.validation import stamp_problem, value_problem
-    reader = BagReader(path)
+    if verify:
+        from dct_sim.bags.verify import open_bag
+        reader = open_bag(path, allow_partial=allow_partial)
+    else:
+        reader = BagReader(path)
     by_run: dict[int, dict[str, dict[int, object]]] = {}
     skipped = 0
     early: dict[tuple, bool] = {}        # (run, topic, step) held by a message recorded early
@@ -108,10 +129,12 @@ def macro_step_from_stamps(plant_steps: dict) -> float:
 
 
 def series_from_bag(path: str | os.PathLike, macro_step_s: float | None = None,
-                    run_id: int | None = None, with_info: bool = False):
+                    run_id: int | None = None, with_info: bool = False,
+                    verify: bool = False, allow_partial: bool = False):
     """The run's series (see module doc); with ``with_info`` also
-    ``{"run_id", "engine", "macro_step_s", "steps", "truncated"}``."""
-    run = read_run(path, run_id, macro_step_s)
+    ``{"run_id", "engine", "macro_step_s", "steps", "truncated"}``. ``verify``,
+    ``allow_partial``: see :func:`read_run` (an analysis command passes ``verify=True``)."""
+    run = read_run(path, run_id, macro_step_s, verify, allow_partial)
     steps = run["steps"]
     plant, engine, actuator, command = (steps[t] for t in _TOPICS)
     n = 0

@@ -40,14 +40,18 @@ def _profile(rec) -> object:
 
 class Replayer:
     def __init__(self, node, bag_path: str, rate: float = 1.0, loop: bool = False,
-                 topics: list[str] | None = None, publish_clock: bool = True):
-        from dct_sim.bags.reader import BagReadError, BagReader
+                 topics: list[str] | None = None, publish_clock: bool = True,
+                 allow_partial: bool = False):
+        from dct_sim.bags.reader import BagReadError
+        from dct_sim.bags.verify import open_bag
         self.node = node
         self.log = node.get_logger()
         if rate < 0:
             raise ReplayError("rate must be >= 0 (0 = as fast as possible)")
         try:
-            self.reader = BagReader(bag_path)
+            # verified before anything is published (a damaged bag: one line, unless
+            # allow_partial: then only its verified part, with a warning)
+            self.reader = open_bag(bag_path, allow_partial=allow_partial)
             recs = self.reader.topics()
         except BagReadError as err:
             raise ReplayError(str(err)) from None
@@ -145,7 +149,7 @@ def _install_signals(stop: dict):
 
 def replay(bag: str, rate: float = 1.0, loop: bool = False, topics: list[str] | None = None,
            publish_clock: bool = True, wait_subscribers_s: float = 0.0, args=None,
-           node_name: str = "replay") -> dict:
+           node_name: str = "replay", allow_partial: bool = False) -> dict:
     """Run a replay in this process (initialises and shuts down rclpy). Returns counts."""
     import rclpy
     from rclpy.signals import SignalHandlerOptions
@@ -155,7 +159,7 @@ def replay(bag: str, rate: float = 1.0, loop: bool = False, topics: list[str] | 
     node = None
     try:
         node = rclpy.create_node(node_name)
-        rp = Replayer(node, bag, rate, loop, topics, publish_clock)
+        rp = Replayer(node, bag, rate, loop, topics, publish_clock, allow_partial)
         is_stopped = lambda: stop["sig"] is not None  # noqa: E731
         if wait_subscribers_s > 0 and not rp.wait_for_subscribers(wait_subscribers_s, is_stopped):
             node.get_logger().warning("not every topic has a subscriber; replaying anyway")
@@ -178,13 +182,16 @@ def add_arguments(parser) -> None:
                         help="do not publish /clock from the stamps (replay a recorded /clock)")
     parser.add_argument("--wait-subscribers", type=float, default=0.0, metavar="S",
                         help="wait up to S seconds for a subscriber on every topic first")
+    from dct_sim.bags.verify import add_allow_partial_argument
+    add_allow_partial_argument(parser)
 
 
 def run(args) -> int:
     from dct_sim.cli import UserError
     try:
         res = replay(args.bag, rate=args.rate, loop=args.loop, topics=args.topics,
-                     publish_clock=not args.no_clock, wait_subscribers_s=args.wait_subscribers)
+                     publish_clock=not args.no_clock, wait_subscribers_s=args.wait_subscribers,
+                     allow_partial=args.allow_partial)
     except ReplayError as err:
         raise UserError(str(err)) from None
     total = sum(res["published"].values())
@@ -221,7 +228,8 @@ def main(argv: list[str] | None = None) -> int:
         topics = [str(t) for t in p("topics", [""]).value if str(t)]
         try:
             rp = Replayer(node, bag, float(p("rate", 1.0).value), bool(p("loop", False).value),
-                          topics or None, bool(p("publish_clock", True).value))
+                          topics or None, bool(p("publish_clock", True).value),
+                          bool(p("allow_partial", False).value))
         except ReplayError as err:
             print(f"replay: error: {err}", file=sys.stderr)
             return 2
