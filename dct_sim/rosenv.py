@@ -177,3 +177,134 @@ class NodeNotFoundError(_user_error_base(), LookupError):  # type: ignore[misc]
     def __init__(self, message: str):
         super().__init__(message)
         self.code = 2
+
+
+# --------------------------------------------------------------------------- domain probe
+#
+# A lock file says which domains other dct_sim sessions hold, not whether someone else (nodes
+# started by hand, another tool) is on a domain. Two looks at the machine do:
+#
+# * the UDP ports (:func:`domain_ports_in_use`): every DDS participant on domain D binds its
+#   unicast discovery/user ports in D's block of the RTPS port mapping (7400 + 250 D + 10 +
+#   2 i, +11, for participant index i; Fast DDS, the rmw here, always does). Read from
+#   /proc/net/udp{,6}: no DDS participant of our own, under 1 ms, and reliable, where a
+#   graph probe is not: measured, a node started by hand on the domain showed up in a fresh
+#   process's graph after 0.09 to 2.1 s (it answers at its own announcement period);
+# * the graph (:func:`domain_nodes`), only to *name* what is there, when the ports say a
+#   participant is (a temporary rclpy context; returns as soon as a node is seen).
+
+RTPS_PORT_BASE, RTPS_DOMAIN_GAIN = 7400, 250
+#: how long :func:`domain_nodes` listens (it returns earlier when it sees a node)
+DOMAIN_PROBE_S = 0.5
+
+
+def domain_ports_in_use(domain_id: int, proc_net: str = "/proc/net") -> list[int]:
+    """UDP ports of ``domain_id``'s RTPS port block bound by any process on this machine
+    (network namespace); [] where /proc/net is not readable (not Linux)."""
+    lo = RTPS_PORT_BASE + RTPS_DOMAIN_GAIN * check_domain_id(domain_id)
+    hi = lo + RTPS_DOMAIN_GAIN - 1
+    found = set()
+    for name in ("udp", "udp6"):
+        try:
+            with open(os.path.join(proc_net, name)) as fh:
+                lines = fh.read().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            fields = line.split()
+            if len(fields) < 2 or ":" not in fields[1]:
+                continue
+            try:
+                port = int(fields[1].rsplit(":", 1)[1], 16)
+            except ValueError:
+                continue
+            if lo <= port <= hi:
+                found.add(port)
+    return sorted(found)
+
+
+def domain_nodes(domain_id: int, wait_s: float = DOMAIN_PROBE_S) -> list[str]:
+    """Fully qualified names of the ROS nodes other processes have on ``domain_id``, as seen
+    within ``wait_s`` by a temporary rclpy context and node (discovery scope as set in
+    ``os.environ``, i.e. localhost for dct_sim). Returns as soon as one is seen; may miss a
+    node that is slow to answer (see above)."""
+    import time
+
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    check_domain_id(domain_id)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=int(domain_id),
+               signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    try:
+        node = rclpy.create_node(f"dct_sim_domain_probe_{os.getpid()}", context=ctx,
+                                 start_parameter_services=False, enable_rosout=False)
+        me = node.get_fully_qualified_name()
+        deadline = time.monotonic() + wait_s
+        while True:
+            found = sorted({(ns.rstrip("/") + "/" + n)
+                            for n, ns in node.get_node_names_and_namespaces()} - {me})
+            if found or time.monotonic() >= deadline:
+                return found
+            time.sleep(0.02)
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if ctx.ok():
+            rclpy.shutdown(context=ctx)
+
+
+def describe_domain_users(domain_id: int, ports: list[int], wait_s: float = DOMAIN_PROBE_S
+                          ) -> str:
+    """"nodes /a, /b (UDP ports ...)" for a domain whose ports are in use."""
+    try:
+        names = domain_nodes(domain_id, wait_s)
+    except Exception:                   # noqa: BLE001 - naming is best effort
+        names = []
+    shown = ", ".join(str(p) for p in ports[:4]) + (", ..." if len(ports) > 4 else "")
+    who = (f"nodes {', '.join(names[:5])}{', ...' if len(names) > 5 else ''}" if names else
+           f"DDS participants not (yet) seen as nodes after {wait_s:g} s")
+    return f"{who} (UDP ports {shown} in use)"
+
+
+def pick_quiet_domain_id(candidates: range | list[int] = DOMAIN_ID_RANGE,
+                         on_busy=None) -> int:
+    """:func:`pick_free_domain_id`, skipping every domain some process already has DDS
+    participants on (:func:`domain_ports_in_use`); ``on_busy(domain_id, ports)`` is called
+    for each one skipped. The lock of a skipped domain is given back at once."""
+    skipped: list[int] = []
+    while True:
+        pool = [d for d in candidates if d not in skipped]
+        if not pool:
+            raise RuntimeError(f"no free ROS_DOMAIN_ID in {candidates[0]}..{candidates[-1]}: "
+                               "each is held by a dct_sim session or has DDS participants")
+        domain_id = pick_free_domain_id(pool)
+        ports = domain_ports_in_use(domain_id)
+        if not ports:
+            return domain_id
+        release_domain_id(domain_id)
+        skipped.append(domain_id)
+        if on_busy is not None:
+            on_busy(domain_id, ports)
+
+
+def busy_domain_warning(domain_id: int) -> str | None:
+    """For a user-given ROS_DOMAIN_ID: a warning if other DDS participants are on it (their
+    nodes named when the graph shows them within :data:`DOMAIN_PROBE_S`), else None."""
+    try:
+        domain_id = check_domain_id(int(domain_id))
+    except ValueError:
+        return None
+    ports = domain_ports_in_use(domain_id)
+    if not ports:
+        return None
+    return (f"ROS_DOMAIN_ID={domain_id} already has other ROS/DDS participants: "
+            f"{describe_domain_users(domain_id, ports)}; they see this run and can disturb "
+            "it (unset ROS_DOMAIN_ID to get a private domain)")
+
+
+def skipped_domain_note(domain_id: int, ports: list[int]) -> str:
+    shown = ", ".join(str(p) for p in ports[:4]) + (", ..." if len(ports) > 4 else "")
+    return (f"ROS_DOMAIN_ID={domain_id} skipped: other DDS participants on it "
+            f"(UDP ports {shown} in use; no dct_sim lock)")

@@ -222,9 +222,16 @@ def run(args) -> int:
     if os.environ.get("ROS_DOMAIN_ID", "").strip():
         print(f"dct-sim run: ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} (from the environment)",
               file=sys.stderr)
+        busy = rosenv.busy_domain_warning(os.environ["ROS_DOMAIN_ID"].strip())   # issue 10.2
+        if busy:
+            print(f"dct-sim run: warning: {busy}", file=sys.stderr)
         env = rosenv.ros_child_env()
     else:
-        domain_id = rosenv.pick_free_domain_id()
+        try:                            # a free lock, and no DDS participant on the domain
+            domain_id = rosenv.pick_quiet_domain_id(on_busy=lambda d, ports: print(
+                f"dct-sim run: {rosenv.skipped_domain_note(d, ports)}", file=sys.stderr))
+        except RuntimeError as err:
+            raise UserError(str(err), code=1) from None
         env = rosenv.ros_child_env(domain_id=domain_id)
         print(f"dct-sim run: ROS_DOMAIN_ID={domain_id} (private to this run; set ROS_DOMAIN_ID "
               "to choose one)", file=sys.stderr)

@@ -2,8 +2,8 @@
 cleaned up, and an in-process rclpy observer.
 
 * At start-up (``pytest_configure``, before any test module is imported) this session takes a
-  free ``ROS_DOMAIN_ID`` (:func:`dct_sim.rosenv.pick_free_domain_id`: a lock file per id, so two
-  suites running at once get different ids), sets it in ``os.environ`` together with
+  free ``ROS_DOMAIN_ID`` (:func:`dct_sim.rosenv.pick_quiet_domain_id`: a lock file per id, so two
+  suites running at once get different ids, and no domain where other DDS participants run), sets it in ``os.environ`` together with
   ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (forced: tests never talk beyond this machine) and an
   ``AMENT_PREFIX_PATH`` that includes this venv. Every child process inherits them.
 * ``procs`` (and ``module_procs``): start child processes, each in its own process group, and
@@ -36,7 +36,7 @@ _session: dict = {}
 def pytest_configure(config: pytest.Config) -> None:
     if "domain_id" in _session:
         return
-    domain_id = rosenv.pick_free_domain_id()
+    domain_id = rosenv.pick_quiet_domain_id()      # a free lock and no DDS participant on it
     _session["domain_id"] = domain_id
     os.environ.update(rosenv.ros_child_env(domain_id=domain_id))
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"

@@ -7,6 +7,7 @@ test_bag_corruption.py.)
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -87,3 +88,69 @@ def test_parameter_set_on_a_running_node_is_refused_read_only(procs, ros_observe
         ros_observer.node.destroy_client(client)
     assert child.running(), child.describe()         # the refusal did not disturb the node
     assert no_traceback([child.stderr(), child.stdout()])
+
+
+# ------------------------------------------------------------------ 2. domain choice that looks
+
+def _free_ids(n: int) -> list[int]:
+    from dct_sim import rosenv
+    ids = [rosenv.pick_free_domain_id() for _ in range(n)]
+    for d in ids:
+        rosenv.release_domain_id(d)
+    return ids
+
+
+def _foreign_node(procs, domain_id: int):
+    """A node started by hand on ``domain_id`` (no dct_sim lock), with its ports up."""
+    from conftest import wait_for
+    from dct_sim import rosenv
+    child = procs.start(node_argv("tcu"), extra_env={"ROS_DOMAIN_ID": str(domain_id)},
+                        name=f"foreign-tcu-{domain_id}")
+    assert wait_for(lambda: rosenv.domain_ports_in_use(domain_id), 30), child.describe()
+    return child
+
+
+def test_automatic_domain_skips_a_domain_with_a_foreign_node(procs):
+    from dct_sim import rosenv
+    busy, quiet = _free_ids(2)
+    assert not rosenv.domain_ports_in_use(busy) and not rosenv.domain_ports_in_use(quiet)
+    foreign = _foreign_node(procs, busy)
+    skipped = []
+    with pytest.raises(RuntimeError, match="has DDS participants"):   # the only candidate
+        rosenv.pick_quiet_domain_id([busy], on_busy=lambda d, p: skipped.append((d, p)))
+    assert [d for d, _p in skipped] == [busy], skipped
+    for _ in range(10):                 # the search starts at a random candidate
+        t0 = time.perf_counter()
+        got = rosenv.pick_quiet_domain_id([busy, quiet])
+        cost_s = time.perf_counter() - t0
+        rosenv.release_domain_id(got)
+        assert got == quiet
+    assert skipped[0][1] == rosenv.domain_ports_in_use(busy)
+    assert "skipped" in rosenv.skipped_domain_note(busy, skipped[0][1])
+    print(f"pick_quiet_domain_id over a busy and a quiet domain: {cost_s * 1e3:.2f} ms")
+    assert cost_s < 0.1                              # no graph probe on this path
+    # the graph names what is there (given time: a fresh participant may take ~2 s to see it)
+    assert "/tcu" in rosenv.describe_domain_users(busy, skipped[0][1], wait_s=5.0)
+    # and once the foreign node is gone the domain is quiet again
+    foreign.stop()
+    from conftest import wait_for
+    assert wait_for(lambda: not rosenv.domain_ports_in_use(busy), 10)
+    again = rosenv.pick_quiet_domain_id([busy])
+    rosenv.release_domain_id(again)
+    assert again == busy
+
+
+def test_user_given_domain_with_foreign_nodes_gets_a_warning(procs, tmp_path):
+    (busy,) = _free_ids(1)
+    _foreign_node(procs, busy)
+    from conftest import wait_for
+    run = procs.start([DCT_SIM, "run", "--out", str(tmp_path / "bag"), "--quiet"],
+                      extra_env={"ROS_DOMAIN_ID": str(busy)}, name="dct-sim-run")
+    assert wait_for(lambda: "ROS_DOMAIN_ID=" in run.stderr() and
+                    "warning" in run.stderr(), 30), run.describe()
+    run.stop(signal.SIGINT, timeout=15)
+    lines = [x for x in run.stderr().splitlines() if "warning" in x]
+    assert len(lines) == 1, run.describe()
+    assert f"ROS_DOMAIN_ID={busy} already has other ROS/DDS participants" in lines[0]
+    assert "UDP ports" in lines[0] and "unset ROS_DOMAIN_ID" in lines[0]
+    assert no_traceback([run.stderr(), run.stdout()])
