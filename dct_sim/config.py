@@ -275,7 +275,8 @@ def _check_consistency(scenario: ScenarioParams, records: dict, source: str) -> 
         problem = step_count_problem(end, step) if step > 0 else None
         if problem:
             raise ConfigError(source, name, step, problem)
-    actuation_s = scenario.shift_command_time_s + records["hydraulics"].solenoid_delay_s
+    actuation_s = scenario.shift_command_time_s + getattr(records["hydraulics"],
+                                                          "solenoid_delay_s", 0.0)
     if end <= actuation_s:
         raise ConfigError(source, "scenario.end_time_s", end,
                           f"a time after the actuation at shift_command_time_s + "

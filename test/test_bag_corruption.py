@@ -175,3 +175,33 @@ def test_allow_partial_does_not_make_a_foreign_bag_analysable(damaged, name):
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert proc.returncode != 0 and len(lines) == 1 and "Traceback" not in proc.stderr
     assert "not a bag dct_sim can analyse" in lines[0]
+
+
+def test_a_single_flipped_bit_anywhere_in_the_file_is_detected(real_bag, tmp_path):
+    """Stratified over the whole file (chunks, their headers, message indexes outside every
+    CRC, the summary, the footer): every flip is refused, none raises anything else."""
+    import random
+
+    from dct_sim.bags.reader import BagCorruptError
+    from dct_sim.bags.verify import open_bag, verify_bag
+    src = next(real_bag.glob("*.mcap"))
+    data = src.read_bytes()
+    bag = tmp_path / "flip"
+    mcap = copy_bag(real_bag, bag)
+    rng = random.Random(10)
+    n = 24
+    for i in range(n):
+        off = rng.randrange(i * len(data) // n, (i + 1) * len(data) // n)
+        damaged = bytearray(data)
+        damaged[off] ^= 1 << rng.randrange(8)
+        mcap.write_bytes(bytes(damaged))
+        os.utime(mcap, ns=(i + 1, i + 1))           # a new file for open_bag's cache
+        check = verify_bag(bag)
+        assert not check.ok, f"flip at byte {off} not detected"
+        with pytest.raises(BagCorruptError):
+            open_bag(bag)
+        try:
+            reader = open_bag(bag, allow_partial=True, warn=lambda line: None)
+            sum(1 for _ in reader.decoded())            # the verified part decodes
+        except BagCorruptError:
+            pass                                        # a flip that makes it look foreign

@@ -75,6 +75,7 @@ class FileCheck:
     messages_ok: int = 0
     messages_total: int | None = None  # from the summary's statistics, when readable
     damage: str | None = None        # first damage (one line, without the file name)
+    data_complete: bool = False      # DataEnd read before the damage: no chunk skipped
 
 
 @dataclass
@@ -143,8 +144,7 @@ class BagCheck:
                                 "(per metadata.yaml)")
             else:
                 skipped_msgs = "an unknown number of messages"
-            if f.good_until >= f.size or (f.chunks_total is not None
-                                           and f.chunks_ok >= f.chunks_total):
+            if f.data_complete or f.good_until >= f.size:
                 parts.append(f"{f.path.name}: {f.damage}; every chunk verified, nothing skipped")
             else:
                 parts.append(f"{f.path.name}: {f.damage}; skipped from byte {f.good_until} of "
@@ -217,8 +217,9 @@ def _summary_crc_problem(fh, size: int) -> str | None:
 
 
 def _check_file(path: Path, check: BagCheck, decoders: dict) -> FileCheck:
-    from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Schema
-    from mcap.stream_reader import StreamReader, breakup_chunk
+    from mcap.records import (Channel, Chunk, DataEnd, Footer, Header, Message, MessageIndex,
+                              Schema)
+    from mcap.stream_reader import StreamReader, breakup_chunk, get_chunk_data_stream
 
     from dct_sim import topics as T
     from dct_sim.bags import cdr
@@ -280,6 +281,7 @@ def _check_file(path: Path, check: BagCheck, decoders: dict) -> FileCheck:
                               record_size_limit=max(fc.size, 1))
         records = iter(reader.records)
         data_ended = False
+        last_chunk: dict = {}            # offset -> (channel, log time) of the last chunk
         while True:
             start = fh.tell()
             try:
@@ -299,10 +301,23 @@ def _check_file(path: Path, check: BagCheck, decoders: dict) -> FileCheck:
                     break
                 continue
             if isinstance(rec, DataEnd):
-                data_ended = True
+                data_ended = fc.data_complete = True
                 continue
             if isinstance(rec, Footer):
                 fc.complete = True
+                continue
+            if isinstance(rec, MessageIndex):   # outside every CRC: checked against the chunk
+                wrong = [e for e in rec.records
+                         if last_chunk.get(e[1]) != (rec.channel_id, e[0])]
+                n_chan = sum(1 for c, _t in last_chunk.values() if c == rec.channel_id)
+                if wrong or len(rec.records) != n_chan:
+                    fc.good_until, fc.damage = start, (
+                        f"message index at byte {start} (after chunk {fc.chunks_ok}): "
+                        f"{len(wrong) or abs(len(rec.records) - n_chan)} entr"
+                        f"{'y' if (len(wrong) or abs(len(rec.records) - n_chan)) == 1 else 'ies'} "
+                        "that match no message of the chunk (damaged)")
+                    break
+                fc.good_until = fh.tell()
                 continue
             inner = [rec]
             if isinstance(rec, Chunk):
@@ -313,12 +328,19 @@ def _check_file(path: Path, check: BagCheck, decoders: dict) -> FileCheck:
                     break
                 try:
                     inner = breakup_chunk(rec, validate_crc=True)
+                    raw = get_chunk_data_stream(rec)[0]._stream.getvalue()
+                    last_chunk = _message_offsets(raw)
+                    header = _chunk_header_problem(rec, len(raw), last_chunk)
                 except Exception as err:                # noqa: BLE001
                     fc.good_until = start
                     what = ("CRC mismatch (its data is corrupted)"
                             if type(err).__name__ == "CRCValidationError" else
                             f"data cannot be decompressed or parsed ({_short(err)})")
                     fc.damage = f"chunk {fc.chunks_ok + 1} at byte {start}: {what}"
+                    break
+                if header:
+                    fc.good_until = start
+                    fc.damage = f"chunk {fc.chunks_ok + 1} at byte {start}: {header} (damaged)"
                     break
             bad = None
             for r in inner:
@@ -370,6 +392,31 @@ def _check_file(path: Path, check: BagCheck, decoders: dict) -> FileCheck:
     if fc.damage:
         check.damage.append(f"{name}: {fc.damage}")
     return fc
+
+
+def _message_offsets(raw: bytes) -> dict[int, tuple[int, int]]:
+    """offset -> (channel id, log time) of every Message record in decompressed chunk data."""
+    out = {}
+    off, n = 0, len(raw)
+    while off + 9 <= n:
+        opcode = raw[off]
+        (length,) = struct.unpack_from("<Q", raw, off + 1)
+        if opcode == 0x05 and off + 9 + 14 <= n:       # Message: channel u16, seq u32, log u64
+            channel, _seq, log_time = struct.unpack_from("<HIQ", raw, off + 9)
+            out[off] = (channel, log_time)
+        off += 9 + length
+    return out
+
+
+def _chunk_header_problem(chunk, size: int, messages: dict) -> str | None:
+    """The chunk record's own fields (outside its CRC) against its data."""
+    if chunk.uncompressed_size != size:
+        return f"its header says {chunk.uncompressed_size} uncompressed bytes, the data has {size}"
+    if messages:
+        times = [t for _c, t in messages.values()]
+        if (chunk.message_start_time, chunk.message_end_time) != (min(times), max(times)):
+            return "its header's message times do not match its messages"
+    return None
 
 
 def _record_problem(err: Exception, start: int, size: int, data_ended: bool) -> str | None:
@@ -479,8 +526,7 @@ def open_bag(path: str | os.PathLike, allow_partial: bool = False,
         (warn or (lambda line: print(f"dct-sim: warning: {line}", file=sys.stderr)))(
             check.warning())
     try:
-        reader = BagReader(p, files=files if check.metadata_problem or p.is_file() else None,
-                           byte_limits=limits, validate_crcs=True)
+        reader = BagReader(p, files=files, byte_limits=limits, validate_crcs=True)
     except BagReadError as err:
         raise BagCorruptError(str(err)) from None
     reader.check = check
