@@ -61,7 +61,7 @@ def run(args) -> int:
     from dct_sim.safe_io import InputFileError, check_output_file
     try:                                # writable before the run, not after it
         for name in ("timeseries.npz", "summary.json"):
-            check_output_file(out / name, "--out")
+            check_output_file(out / name, "--out", create_parents=False)
     except InputFileError as err:
         raise UserError(str(err)) from None
     try:

@@ -79,10 +79,12 @@ def decode_utf8(data: bytes, path: str | os.PathLike) -> str:
 
 
 def check_output_file(path: str | os.PathLike, option: str,
-                      not_inside: str | os.PathLike | None = None) -> Path:
+                      not_inside: str | os.PathLike | None = None,
+                      create_parents: bool = True) -> Path:
     """Refuse an output file path that cannot be written, before anything runs (see module
     doc). ``option`` names it in the message (``--summary-json``); ``not_inside``: a directory
-    the file must not be in (the bag being recorded). Returns the path."""
+    the file must not be in (the bag being recorded); ``create_parents=False``: create
+    nothing, probe the nearest existing ancestor instead. Returns the path."""
     p = Path(path)
     if not_inside is not None:
         outer = Path(not_inside).absolute()
@@ -94,6 +96,14 @@ def check_output_file(path: str | os.PathLike, option: str,
     if p.exists() and not p.is_file():
         raise InputFileError(f"{option} {p}: exists and is {file_kind(p.stat().st_mode)}")
     parent = p.absolute().parent
+    if not create_parents:
+        existing = parent
+        while not existing.exists() and existing != existing.parent:
+            existing = existing.parent
+        if not existing.is_dir():
+            raise InputFileError(f"{option} {p}: cannot create the directory {parent} "
+                                 f"({os.strerror(errno.ENOTDIR)}: {existing})")
+        parent = existing
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as err:

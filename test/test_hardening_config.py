@@ -182,3 +182,31 @@ def test_output_paths_are_checked_before_anything_starts(tmp_path):
     assert afile.read_text() == "keep\n"
     line = _refused(["reference", "--out", str(afile / "ref")], tmp_path)
     assert "--out" in line and "cannot create" in line, line
+
+
+def test_analysis_commands_check_their_config_and_output_first(tmp_path):
+    """fft/plot --out and --config, eigen --config: the same checks (formerly a traceback after
+    the analysis, and `eigen --config /dev/zero` grew until killed)."""
+    from dct_sim.bags.synthetic import SyntheticSpec, write_synthetic_bag
+    bag = tmp_path / "syn"
+    write_synthetic_bag(bag, SyntheticSpec(duration_s=0.2))
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    outside = tmp_path / "private.yaml"
+    outside.write_text(f"token: {SECRET}\n")
+    escape = tmp_path / "cfg" / "scenario.yaml"
+    escape.parent.mkdir()
+    escape.write_text("include: {powertrain: ../private.yaml}\n")
+    cases = [
+        (["fft", str(bag), "--out", str(afile / "x")], "--out"),
+        (["plot", str(bag), "--out", str(afile / "x")], "--out"),
+        (["fft", str(bag), "--config", "/dev/zero"], "character device"),
+        (["plot", str(bag), "--out", str(tmp_path / "figs"), "--config", "/dev/zero"],
+         "character device"),
+        (["eigen", "--config", "/dev/zero"], "character device"),
+        (["eigen", "--config", str(escape)], "include.powertrain"),
+    ]
+    for argv, what in cases:
+        line = _refused(argv, tmp_path, timeout=60)
+        assert what in line and SECRET not in line, line
+    assert not (tmp_path / "figs").exists()

@@ -21,7 +21,6 @@ from pathlib import Path
 
 import numpy as np
 import scipy.linalg
-import yaml
 
 from dct_sim.physics.powertrain import Matrices, PowertrainParams, build_matrices  # noqa: F401
 
@@ -111,17 +110,10 @@ def _config_dir() -> Path:
 
 
 def _read_yaml(path: Path):
-    from dct_sim.schema import ConfigError
-    try:
-        return yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(str(path), "file", str(path), "an existing YAML file") from None
-    except OSError as err:
-        raise ConfigError(str(path), "file", str(path), f"a readable file ({err.strerror})") from None
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        where = f"line {mark.line + 1}" if mark else "?"
-        raise ConfigError(str(path), where, getattr(err, "problem", str(err)), "valid YAML") from None
+    """The configuration loader's bounded, checked read (dct_sim.config: regular files, size,
+    UTF-8, nesting, duplicate keys, ...)."""
+    from dct_sim.config import _read_yaml as read_config_yaml
+    return read_config_yaml(path, str(path))
 
 
 def load_powertrain(path: str | Path | None = None) -> tuple[PowertrainParams, str]:
@@ -142,7 +134,8 @@ def load_powertrain(path: str | Path | None = None) -> tuple[PowertrainParams, s
         if not isinstance(name, str):
             raise ConfigError(str(path), "include.powertrain",
                               name if name is not None else "<missing>", "a YAML file name")
-        path = path.parent / name
+        from dct_sim.config import _include_path
+        path = _include_path(path.parent, name, str(path), "include.powertrain")
         data = _read_yaml(path)
     return build(PowertrainParams, data, str(path)), str(path)
 

@@ -239,7 +239,10 @@ def analyse(bag: str, windows: list[str], config: str | None = None, units: str 
         series = vib.load_plant_series(bag, run_id, allow_partial=allow_partial)
     except vib.AnalysisError as err:
         raise UserError(str(err)) from None
-    radius, radius_src = vib.pitch_radius_m(config) if units == "um" else (None, "")
+    try:
+        radius, radius_src = vib.pitch_radius_m(config) if units == "um" else (None, "")
+    except vib.AnalysisError as err:
+        raise UserError(str(err)) from None
     modes, modes_src = eigen_modes(config, locked=False)
     use_orders = (orders == "on") or (orders == "auto" and series.engine_model == "harmonic")
     cyl = engine_cylinders(config)
@@ -376,6 +379,12 @@ def run(args) -> int:
     windows = ["sync", "indexing"] if args.window == "both" else [args.window]
     if not 0 < args.threshold < 1:
         raise UserError("--threshold must be between 0 and 1")
+    if args.out:                        # writable before the analysis, not after it
+        from dct_sim.safe_io import InputFileError, check_output_file
+        try:
+            check_output_file(Path(args.out) / "fft.json", "--out", create_parents=False)
+        except InputFileError as err:
+            raise UserError(str(err)) from None
     res = analyse(args.bag, windows, config=args.config, units=args.units,
                   min_window_s=args.min_window, detrend_order=args.detrend_order,
                   max_peaks=args.peaks, threshold=args.threshold, run_id=args.run_id,

@@ -280,6 +280,11 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     bags = [args.bag] + ([args.compare] if args.compare else [])
+    from dct_sim.safe_io import InputFileError, check_output_file
+    try:                                # writable before the analysis, not after it
+        check_output_file(Path(args.out) / "fig06_sleeve_torque.png", "--out", create_parents=False)
+    except InputFileError as err:
+        raise UserError(str(err)) from None
     paths = make_figures(bags, args.out, config=args.config, allow_partial=args.allow_partial)
     for p in paths:
         print(p)
