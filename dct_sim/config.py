@@ -266,15 +266,28 @@ def _step_fields(record: Any, prefix: str) -> list[tuple[str, float]]:
     return out
 
 
-def _check_consistency(scenario: ScenarioParams, records: dict, source: str) -> None:
-    """Checks that span sections: the number of steps of every step size, the run ending after
-    the actuation, the engine speed matching wheel speed x 3rd-gear ratio."""
+def check_step_counts(config: "SimConfig") -> None:
+    """The step-count bound of :func:`load_config` on a whole configuration, e.g. after ROS
+    parameter overrides (a node given ``-p scenario.end_time_s:=1e9``); raises
+    :class:`ConfigError`. (The other cross-section checks are for configuration files: a
+    node may be run short on purpose, e.g. by benchmarks/lockstep.py.)"""
+    _check_steps(config.scenario, {s: getattr(config, s) for s in SECTIONS}, config.source)
+
+
+def _check_steps(scenario: ScenarioParams, records: dict, source: str) -> None:
     end = scenario.end_time_s
     for name, step in _step_fields(scenario, "scenario") + [
             item for sec, rec in records.items() for item in _step_fields(rec, sec)]:
         problem = step_count_problem(end, step) if step > 0 else None
         if problem:
             raise ConfigError(source, name, step, problem)
+
+
+def _check_consistency(scenario: ScenarioParams, records: dict, source: str) -> None:
+    """Checks that span sections: the number of steps of every step size, the run ending after
+    the actuation, the engine speed matching wheel speed x 3rd-gear ratio."""
+    _check_steps(scenario, records, source)
+    end = scenario.end_time_s
     actuation_s = scenario.shift_command_time_s + getattr(records["hydraulics"],
                                                           "solenoid_delay_s", 0.0)
     if end <= actuation_s:

@@ -177,7 +177,11 @@ def declare_config(node, sections: Iterable[str], extra: Iterable[str] = ()):
                           plain(overrides[name].value),
                           "a declared parameter (see `ros2 param list`, docs/NODES.md)")
     source = f"{path} (node {node.get_name()} with ROS parameter overrides)" if overridden else path
-    return rebuild(config, sections, values, source)
+    config = rebuild(config, sections, values, source)
+    if overridden:                      # the step-count bound too (config.check_step_counts)
+        from dct_sim.config import check_step_counts
+        check_step_counts(dataclasses.replace(config, source=source))
+    return config
 
 
 def node_parameter(node, name: str, default: Any, expected: str, check=None, description=""):

@@ -154,3 +154,13 @@ def test_user_given_domain_with_foreign_nodes_gets_a_warning(procs, tmp_path):
     assert f"ROS_DOMAIN_ID={busy} already has other ROS/DDS participants" in lines[0]
     assert "UDP ports" in lines[0] and "unset ROS_DOMAIN_ID" in lines[0]
     assert no_traceback([run.stderr(), run.stdout()])
+
+
+def test_a_parameter_override_needing_years_of_steps_is_refused_at_start(procs):
+    """The step-count bound of the configuration files holds for `-p` overrides too."""
+    child = procs.start(node_argv("sim_clock", "scenario.end_time_s:=1.0e9",
+                                  "participants:=[nobody]"), name="sim_clock")
+    assert child.wait(60) == 2, child.describe()
+    err = [x for x in child.stderr().splitlines() if x.strip() and "RTPS_TRANSPORT_SHM" not in x]
+    assert len(err) == 1 and "scenario.macro_step_s" in err[0] and "steps" in err[0], err
+    assert no_traceback([child.stderr(), child.stdout()])
