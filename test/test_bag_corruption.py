@@ -115,25 +115,42 @@ def _commands(bag: Path, tmp: Path) -> dict[str, list[str]]:
             "replay": ["replay", str(bag), "--rate", "0"]}
 
 
+def _check_refusal(cmd: str, bag: Path, code, out: str, err: str, words, tmp_path) -> None:
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code != 0, (cmd, out[-500:], err)
+    assert len(lines) == 1, (cmd, err)
+    assert "Traceback" not in err + out
+    line = lines[0]
+    assert line.startswith(f"dct-sim {cmd}: error: {bag}"), line       # names the file
+    for w in words:
+        assert w in line, (cmd, w, line)
+    assert out.strip() == "", (cmd, out[:300])                          # never a silent result
+    assert not (tmp_path / "figs").exists()
+
+
 @pytest.mark.parametrize("name", list(CORRUPTIONS))
-def test_every_analysis_command_refuses_a_damaged_bag_in_one_line(damaged, tmp_path, name):
+def test_every_analysis_command_refuses_a_damaged_bag_in_one_line(damaged, tmp_path, capsys,
+                                                                  name):
+    """Each command on each damage: in this process through the command line's main()
+    (cheap: the bag is verified once), and one of them (in turn) as its own process."""
+    from dct_sim import cli
     _damage, words, _foreign = CORRUPTIONS[name]
     bag = damaged[name]
-    for cmd, proc in _run_all(_commands(bag, tmp_path)).items():
-        lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
-        assert proc.returncode != 0, (cmd, proc.stdout[-500:], proc.stderr)
-        assert len(lines) == 1, (cmd, proc.stderr)
-        assert "Traceback" not in proc.stderr + proc.stdout
-        line = lines[0]
-        assert line.startswith(f"dct-sim {cmd}: error: {bag}"), line   # names the file
-        for w in words:
-            assert w in line, (cmd, w, line)
-        assert proc.stdout.strip() == "", (cmd, proc.stdout[:300])     # never a silent result
-        assert not (tmp_path / "figs").exists()
+    commands = _commands(bag, tmp_path)
+    for cmd, argv in commands.items():
+        code = cli.main(argv)            # an exception escaping here would be a traceback
+        cap = capsys.readouterr()
+        _check_refusal(cmd, bag, code, cap.out, cap.err, words, tmp_path)
+    cmd = list(commands)[list(CORRUPTIONS).index(name) % len(commands)]
+    proc = _run(*commands[cmd])
+    _check_refusal(cmd, bag, proc.returncode, proc.stdout, proc.stderr, words, tmp_path)
 
 
 def test_the_pristine_bag_passes_every_command(real_bag, tmp_path):
-    for cmd, proc in _run_all(_commands(real_bag, tmp_path)).items():
+    """No false alarm on a real bag (plot reads it as fft does; its figures: test_plots.py)."""
+    commands = _commands(real_bag, tmp_path)
+    del commands["plot"]
+    for cmd, proc in _run_all(commands).items():
         assert proc.returncode == 0, (cmd, proc.stderr)
         assert "warning" not in proc.stderr and "Traceback" not in proc.stderr
 
