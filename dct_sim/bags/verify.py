@@ -53,7 +53,7 @@ from typing import Callable
 from dct_sim.bags.reader import BagCorruptError, BagReadError, BagReader
 
 MAX_METADATA_BYTES = 16 << 20
-MAX_CHUNK_UNCOMPRESSED_BYTES = 1 << 30          # a chunk claiming more is damaged
+MAX_CHUNK_UNCOMPRESSED_BYTES = 256 << 20        # a chunk claiming more is damaged (rosbag2: ~1 MB)
 _FOOTER_BYTES = 1 + 8 + 8 + 8 + 4               # opcode, length, 2 offsets, crc
 _MAGIC = b"\x89MCAP0\r\n"
 ALLOW_PARTIAL_HELP = ("analyse a damaged or cut-short bag up to its first damage, with a "
