@@ -63,11 +63,11 @@ def test_parameter_set_on_a_running_node_is_refused_read_only(procs, ros_observe
     else:
         assert name in wait_joined(ros_observer, [name], 60), child.describe()
     own = "ack_timeout_s" if name == "sim_clock" else "physics"
-    before = _get(ros_observer, name, ["scenario.macro_step_s", own])
+    before = _get(ros_observer, name, ["scenario.exchange_step_s", own])
     attempts = [
-        Parameter("scenario.macro_step_s", Parameter.Type.DOUBLE, 2e-4),      # valid value
-        Parameter("scenario.macro_step_s", Parameter.Type.DOUBLE, -1.0),      # invalid value
-        Parameter("scenario.macro_step_s", Parameter.Type.STRING, "fast"),    # wrong type
+        Parameter("scenario.exchange_step_s", Parameter.Type.DOUBLE, 2e-4),      # valid value
+        Parameter("scenario.exchange_step_s", Parameter.Type.DOUBLE, -1.0),      # invalid value
+        Parameter("scenario.exchange_step_s", Parameter.Type.STRING, "fast"),    # wrong type
         Parameter(own, Parameter.Type.DOUBLE, 5.0) if name == "sim_clock" else
         Parameter(own, Parameter.Type.BOOL, False),
     ]
@@ -75,12 +75,12 @@ def test_parameter_set_on_a_running_node_is_refused_read_only(procs, ros_observe
         (res,) = _set(ros_observer, name, [p])
         assert not res.successful, (p.name, p.value)
         assert "read-only" in res.reason and p.name in res.reason, res.reason
-    assert _get(ros_observer, name, ["scenario.macro_step_s", own]) == before
+    assert _get(ros_observer, name, ["scenario.exchange_step_s", own]) == before
     client = ros_observer.node.create_client(DescribeParameters,
                                              f"/{name}/describe_parameters")
     try:
         assert client.wait_for_service(timeout_sec=10.0)
-        fut = client.call_async(DescribeParameters.Request(names=["scenario.macro_step_s"]))
+        fut = client.call_async(DescribeParameters.Request(names=["scenario.exchange_step_s"]))
         assert ros_observer.spin_until(fut.done, 10.0)
         (desc,) = fut.result().descriptors
         assert desc.read_only and "restart the node" in desc.description
@@ -162,5 +162,5 @@ def test_a_parameter_override_needing_years_of_steps_is_refused_at_start(procs):
                                   "participants:=[nobody]"), name="sim_clock")
     assert child.wait(60) == 2, child.describe()
     err = [x for x in child.stderr().splitlines() if x.strip() and "RTPS_TRANSPORT_SHM" not in x]
-    assert len(err) == 1 and "scenario.macro_step_s" in err[0] and "steps" in err[0], err
+    assert len(err) == 1 and "scenario.exchange_step_s" in err[0] and "steps" in err[0], err
     assert no_traceback([child.stderr(), child.stdout()])

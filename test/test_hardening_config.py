@@ -140,12 +140,13 @@ def test_include_may_not_leave_the_configuration_folder_nor_echo_another_file(tm
 
 
 @pytest.mark.parametrize("key,change,culprit", [
-    ("macro", [("macro_step_s: 1.0e-4", "macro_step_s: 1.0e-9"),
-               ("plant_max_sub_step_s: 1.0e-5", "plant_max_sub_step_s: 1.0e-9")],
-     "scenario.macro_step_s"),
+    ("exchange", [("exchange_step_s: 1.0e-3", "exchange_step_s: 1.0e-9"),
+                  ("plant_max_sub_step_s: 1.0e-5", "plant_max_sub_step_s: 1.0e-9"),
+                  ("plant_input_sub_step_s: 1.0e-4", "plant_input_sub_step_s: 1.0e-9")],
+     "scenario.exchange_step_s"),
     ("sub", ("plant_max_sub_step_s: 1.0e-5", "plant_max_sub_step_s: 1.0e-13"),
      "scenario.plant_max_sub_step_s"),
-    ("end", ("end_time_s: 0.4", "end_time_s: 40000000.0"), "scenario.macro_step_s"),
+    ("end", ("end_time_s: 0.4", "end_time_s: 40000000.0"), "scenario.exchange_step_s"),
     ("before-actuation", ("end_time_s: 0.4", "end_time_s: 0.03"), "scenario.end_time_s"),
 ])
 def test_step_count_and_cross_field_inconsistencies(tmp_path, key, change, culprit):
@@ -170,7 +171,7 @@ def test_output_paths_are_checked_before_anything_starts(tmp_path):
         (["--summary-json", str(afile / "s.json")], "--summary-json", "cannot create"),
         (["--summary-json", str(tmp_path)], "--summary-json", "is a directory"),
         (["--summary-json", str(tmp_path / "bag" / "s.json")], "--summary-json", "inside the bag"),
-        (["--macro-step", "1e-12"], "--macro-step", "steps"),
+        (["--exchange-step", "1e-12"], "--exchange-step", "steps"),
         (["--out", str(afile / "bag")], "--out", "cannot create"),
     ]
     if os.geteuid() == 0:
