@@ -62,7 +62,7 @@ def test_parameter_set_on_a_running_node_is_refused_read_only(procs, ros_observe
         assert ros_observer.spin_until(lambda: "/sim_clock" in ros_observer.node_names(), 60)
     else:
         assert name in wait_joined(ros_observer, [name], 60), child.describe()
-    own = "ack_timeout_s" if name == "sim_clock" else "physics"
+    own = "heartbeat_timeout_s" if name == "sim_clock" else "physics"
     before = _get(ros_observer, name, ["scenario.exchange_step_s", own])
     attempts = [
         Parameter("scenario.exchange_step_s", Parameter.Type.DOUBLE, 2e-4),      # valid value
