@@ -25,10 +25,13 @@ DCT_SIM = str(VENV_BIN / "dct-sim")
 @pytest.fixture(scope="module")
 def real_bag(module_procs, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("real") / "paper"
-    child = module_procs.start([DCT_SIM, "run", "--out", str(out), "--quiet"], name="run")
+    # at a 0.1 ms exchange step: ~10 chunks (the recorder closes one at least every second),
+    # so that damage in a late one leaves whole windows before it
+    child = module_procs.start([DCT_SIM, "run", "--out", str(out), "--quiet",
+                                "--exchange-step", "1e-4"], name="run")
     assert child.wait(240) == 0, child.describe()
     mcap = next(out.glob("*.mcap"))
-    assert len(chunk_spans(mcap)) >= 4          # the recorder writes a chunk per second at most
+    assert len(chunk_spans(mcap)) >= 4
     return out
 
 
