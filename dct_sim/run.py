@@ -308,8 +308,9 @@ def run(args) -> int:
     if os.environ.get("ROS_DOMAIN_ID", "").strip():
         print(f"dct-sim run: ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} (from the environment)",
               file=sys.stderr)
-        busy = rosenv.busy_domain_warning(os.environ["ROS_DOMAIN_ID"].strip())   # issue 10.2
-        if busy:
+        busy = None if args.tcu == "external" else \
+            rosenv.busy_domain_warning(os.environ["ROS_DOMAIN_ID"].strip())   # issue 10.2
+        if busy:                        # (--tcu external: the user's TCU is meant to be there)
             print(f"dct-sim run: warning: {busy}", file=sys.stderr)
         env = rosenv.ros_child_env()
     else:
