@@ -186,10 +186,13 @@ def _load_metadata(bag_dir: Path):
     if not isinstance(data, dict) or not isinstance(data.get("rosbag2_bagfile_information"),
                                                     dict):
         raise ValueError("not a rosbag2 metadata.yaml (no rosbag2_bagfile_information mapping)")
-    declared = data["rosbag2_bagfile_information"].get("message_count")
+    info = data["rosbag2_bagfile_information"]
+    declared = info.get("message_count")
+    rel = info.get("relative_file_paths")
     try:
         meta = BagMetadata.from_dict(data)
         meta.declared_count = int(declared) if declared is not None else None
+        meta.relative_paths = [str(r) for r in rel] if isinstance(rel, list) else None
     except Exception as err:                            # noqa: BLE001 - any shape of garbage
         raise ValueError(str(err).splitlines()[0][:200]) from None
     if meta.storage_identifier not in ("mcap", ""):
@@ -458,6 +461,9 @@ def verify_bag(path: str | os.PathLike) -> BagCheck:
                 check.damage.append(f"{(p / 'metadata.yaml').as_posix()}: {err}")
             else:
                 listed = [p / Path(f.path).name for f in meta.files]
+                for extra in (meta.relative_paths or []):     # what rosbag2 itself opens
+                    if p / Path(extra).name not in listed:
+                        listed.append(p / Path(extra).name)
                 missing = [f for f in listed if not f.exists()]
                 if missing:
                     check.damage.append(f"{missing[0].as_posix()}: listed in metadata.yaml "
