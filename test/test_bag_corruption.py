@@ -39,6 +39,13 @@ def _meta(d: Path, data: bytes) -> None:
     (d / "metadata.yaml").write_bytes(data)
 
 
+def _meta_edit(d: Path, change) -> None:
+    import yaml
+    data = yaml.safe_load((d / "metadata.yaml").read_text())
+    change(data["rosbag2_bagfile_information"])
+    (d / "metadata.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
+
+
 # name -> (damage(bag dir, mcap file, pristine mcap, chunk spans), words the line must hold,
 #          foreign: refused even with --allow-partial)
 CORRUPTIONS = {
@@ -65,6 +72,9 @@ CORRUPTIONS = {
                                                        .replace(b"message_count: ",
                                                                 b"message_count: 1", 1)),
                             ["metadata.yaml", "counts"], False),
+    "metadata-lists-a-missing-file": (lambda d, m, src, sp: _meta_edit(
+        d, lambda info: info["relative_file_paths"].append("paper_1.mcap")),
+        ["paper_1.mcap", "missing"], False),
     "bad-schema": (lambda d, m, src, sp: rewrite(src, m, schema_edit=lambda n, data: (
         n, data.replace(b"float64", b"flaot64 ]]"))), ["schema", "cannot be parsed"], True),
     "wrong-type-on-a-known-topic": (lambda d, m, src, sp: rewrite(
