@@ -140,20 +140,61 @@ def test_automatic_domain_skips_a_domain_with_a_foreign_node(procs):
     assert again == busy
 
 
+def _descendants(pid: int) -> dict[int, str]:
+    """pid -> command line of every live descendant of ``pid`` (from /proc)."""
+    out, todo = {}, [pid]
+    while todo:
+        p = todo.pop()
+        try:
+            kids = Path(f"/proc/{p}/task/{p}/children").read_text().split()
+        except OSError:
+            continue
+        for k in map(int, kids):
+            try:
+                out[k] = Path(f"/proc/{k}/cmdline").read_bytes().decode(errors="replace")
+            except OSError:
+                continue
+            todo.append(k)
+    return out
+
+
+def _kill_leftovers(snapshot: dict[int, str]) -> list[str]:
+    """SIGKILL the processes of ``snapshot`` still alive with the same command line (nodes
+    `dct-sim run` started in their own sessions); their names."""
+    left = []
+    for pid, cmd in snapshot.items():
+        try:
+            if Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace") != cmd:
+                continue                  # gone, and the pid reused
+            os.kill(pid, signal.SIGKILL)
+            left.append(cmd.split("\0")[1] if "\0" in cmd else cmd)
+        except (OSError, ProcessLookupError):
+            continue
+    return left
+
+
 def test_user_given_domain_with_foreign_nodes_gets_a_warning(procs, tmp_path):
     (busy,) = _free_ids(1)
     _foreign_node(procs, busy)
     from conftest import wait_for
     run = procs.start([DCT_SIM, "run", "--out", str(tmp_path / "bag"), "--quiet"],
                       extra_env={"ROS_DOMAIN_ID": str(busy)}, name="dct-sim-run")
-    assert wait_for(lambda: "ROS_DOMAIN_ID=" in run.stderr() and
-                    "warning" in run.stderr(), 30), run.describe()
-    run.stop(signal.SIGINT, timeout=15)
+    nodes: dict[int, str] = {}
+    try:
+        assert wait_for(lambda: "ROS_DOMAIN_ID=" in run.stderr() and
+                        "warning" in run.stderr(), 30), run.describe()
+        # every node started (the nodes have sessions of their own): then interrupt
+        assert wait_for(lambda: len(nodes.update(_descendants(run.pid)) or nodes) >= 6, 30), \
+            (run.describe(), nodes)
+        run.stop(signal.SIGINT, timeout=15)
+    finally:
+        leftovers = _kill_leftovers(nodes)
     lines = [x for x in run.stderr().splitlines() if "warning" in x]
     assert len(lines) == 1, run.describe()
     assert f"ROS_DOMAIN_ID={busy} already has other ROS/DDS participants" in lines[0]
     assert "UDP ports" in lines[0] and "unset ROS_DOMAIN_ID" in lines[0]
     assert no_traceback([run.stderr(), run.stdout()])
+    print(f"left behind by dct-sim run after SIGINT (killed here): {leftovers or 'none'}")
 
 
 def test_a_parameter_override_needing_years_of_steps_is_refused_at_start(procs):
