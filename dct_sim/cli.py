@@ -55,8 +55,12 @@ def default_ros_environment(env: dict | None = None) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     default_ros_environment()
-    args = _parser().parse_args(argv)
-    from dct_sim.schema import ConfigError
+    try:                                # building the parser imports every command (~1 s)
+        args = _parser().parse_args(argv)
+        from dct_sim.schema import ConfigError
+    except KeyboardInterrupt:           # Ctrl-C that early: one line, no traceback
+        print("dct-sim: interrupted", file=sys.stderr)
+        return 130
     try:
         return int(importlib.import_module(args._module).run(args) or 0)
     except (UserError, ConfigError) as err:

@@ -86,7 +86,13 @@ class _Interrupted(Exception):
         self.signum = signum
 
 
+_spawn = {"busy": False, "pending": None}   # a signal while a child is being started waits
+
+
 def _on_signal(signum, frame):
+    if _spawn["busy"]:                  # raising inside Popen would lose the child: an orphan
+        _spawn["pending"] = signum
+        return
     raise _Interrupted(signum)
 
 
@@ -100,11 +106,18 @@ class NodeSet:
 
     def start(self, name: str, argv: list[str]) -> None:
         log = self.log_dir / f"{name}.log"
-        with open(log, "wb") as fh:
-            self.children[name] = subprocess.Popen(
-                argv, env=self.env, stdin=subprocess.DEVNULL, stdout=fh, stderr=subprocess.STDOUT,
-                start_new_session=True, preexec_fn=self.preexec)
-        self.logs[name] = log
+        _spawn["busy"] = True           # until the child is in self.children (stop() sees it)
+        try:
+            with open(log, "wb") as fh:
+                self.children[name] = subprocess.Popen(
+                    argv, env=self.env, stdin=subprocess.DEVNULL, stdout=fh,
+                    stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=self.preexec)
+            self.logs[name] = log
+        finally:
+            _spawn["busy"] = False
+        if _spawn["pending"] is not None:
+            signum, _spawn["pending"] = _spawn["pending"], None
+            raise _Interrupted(signum)
 
     def poll(self) -> dict[str, int]:
         return {n: p.returncode for n, p in self.children.items() if p.poll() is not None}

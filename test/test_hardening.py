@@ -205,3 +205,28 @@ def test_a_parameter_override_needing_years_of_steps_is_refused_at_start(procs):
     err = [x for x in child.stderr().splitlines() if x.strip() and "RTPS_TRANSPORT_SHM" not in x]
     assert len(err) == 1 and "scenario.exchange_step_s" in err[0] and "steps" in err[0], err
     assert no_traceback([child.stderr(), child.stdout()])
+
+
+@pytest.mark.parametrize("after_s", [0.3, 1.0, 2.0, 3.0])
+def test_ctrl_c_during_start_up_leaves_no_orphan_and_no_traceback(procs, tmp_path, after_s):
+    """SIGINT while `dct-sim run` imports, checks or starts its nodes (each in its own
+    session, out of reach of a group signal): exit 130, one line, every node gone. (A SIGINT
+    inside Popen used to lose that child; one during the parser's imports, a traceback.)"""
+    run = procs.start([DCT_SIM, "run", "--out", str(tmp_path / "bag"), "--quiet"],
+                      name="dct-sim-run")
+    seen: dict[int, str] = {}
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < after_s:
+        seen.update(_descendants(run.pid))
+        time.sleep(0.01)
+    run.signal_group(signal.SIGINT)
+    while run.running() and time.monotonic() - t0 < after_s + 15:
+        seen.update(_descendants(run.pid))
+        time.sleep(0.01)
+    code = run.wait(1)
+    time.sleep(0.3)
+    left = _kill_leftovers(seen)
+    assert code == 130, run.describe()
+    assert left == [], f"orphans after SIGINT at {after_s} s: {left}"
+    assert no_traceback([run.stderr(), run.stdout()]), run.describe()
+    assert "interrupted" in run.stderr().strip().splitlines()[-1], run.describe()
