@@ -18,6 +18,14 @@ that names no declared parameter is refused the same way (a typo must not be ign
 
 Parameters are declared with ``dynamic_typing`` so that ``-p scenario.end_time_s:=1`` (an
 integer) reaches the schema, which accepts integers for float fields and refuses the reverse.
+
+Every parameter declared here is **read-only** (``ParameterDescriptor.read_only``): the values
+are read once, at start-up, into the configuration the node runs with, so a later
+``ros2 param set`` could never take effect. rclpy then refuses the set (``successful: false``,
+reason ``Trying to set a read-only parameter: NAME.``) instead of answering "successful" and
+ignoring it; the descriptor's description says how to change it (restart the node with
+``-p NAME:=VALUE`` or ``--params-file``). Tested with a real node and a real SetParameters
+call: ``test/test_hardening.py::test_parameter_set_on_a_running_node_is_refused_read_only``.
 """
 from __future__ import annotations
 
@@ -132,9 +140,17 @@ def unknown_overrides(overrides: Iterable[str], declared: Iterable[str]) -> list
 
 # --------------------------------------------------------------------------- rclpy side
 
-def _dynamic(description: str = ""):
+START_ONLY_NOTE = ("read-only: read once at start-up; to change it restart the node with "
+                   "-p NAME:=VALUE or --params-file")
+
+
+def start_only_descriptor(description: str = ""):
+    """Descriptor of a parameter that takes effect at start only: read-only (a later set is
+    refused with the reason) and dynamically typed (the schema checks the type)."""
     from rcl_interfaces.msg import ParameterDescriptor
-    return ParameterDescriptor(dynamic_typing=True, description=description)
+    text = f"{description} ({START_ONLY_NOTE})" if description else START_ONLY_NOTE
+    return ParameterDescriptor(dynamic_typing=True, read_only=True, description=text)
+
 
 
 def declare_config(node, sections: Iterable[str], extra: Iterable[str] = ()):
@@ -146,13 +162,13 @@ def declare_config(node, sections: Iterable[str], extra: Iterable[str] = ()):
     from dct_sim.config import default_scenario_path, load_config
     sections = tuple(sections)
     path = node.declare_parameter(CONFIG_FILE, str(default_scenario_path()),
-                                  _dynamic("scenario file (config/scenario_paper.yaml)")).value
+                                  start_only_descriptor("scenario file (config/scenario_paper.yaml)")).value
     if not isinstance(path, str) or not path:
         raise ConfigError(f"node {node.get_name()}: ROS parameter", CONFIG_FILE, path,
                           "a path to a scenario YAML file")
     config = load_config(Path(path))
     params = section_parameters(config, sections)
-    declared = node.declare_parameters("", [(name, default, _dynamic()) for name, _s, _p, default
+    declared = node.declare_parameters("", [(name, default, start_only_descriptor()) for name, _s, _p, default
                                             in params])
     values = {p.name: p.value for p in declared}
     overrides = getattr(node, "_parameter_overrides", {})
@@ -167,14 +183,18 @@ def declare_config(node, sections: Iterable[str], extra: Iterable[str] = ()):
                           plain(overrides[name].value),
                           "a declared parameter (see `ros2 param list`, docs/NODES.md)")
     source = f"{path} (node {node.get_name()} with ROS parameter overrides)" if overridden else path
-    return rebuild(config, sections, values, source)
+    config = rebuild(config, sections, values, source)
+    if overridden:                      # the step-count bound too (config.check_step_counts)
+        from dct_sim.config import check_step_counts
+        check_step_counts(dataclasses.replace(config, source=source))
+    return config
 
 
 def node_parameter(node, name: str, default: Any, expected: str, check=None, description=""):
     """Declare one of a node's own parameters and return its value, refusing a bad one with a
     :class:`ConfigError` (``check(value) -> bool``; ``default``'s type is required, except that
     an int is accepted for a float)."""
-    value = plain(node.declare_parameter(name, default, _dynamic(description)).value)
+    value = plain(node.declare_parameter(name, default, start_only_descriptor(description)).value)
     ok = True
     if isinstance(default, bool):
         ok = isinstance(value, bool)

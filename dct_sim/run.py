@@ -89,7 +89,13 @@ class _Interrupted(Exception):
         self.signum = signum
 
 
+_spawn = {"busy": False, "pending": None}   # a signal while a child is being started waits
+
+
 def _on_signal(signum, frame):
+    if _spawn["busy"]:                  # raising inside Popen would lose the child: an orphan
+        _spawn["pending"] = signum
+        return
     raise _Interrupted(signum)
 
 
@@ -104,11 +110,19 @@ class NodeSet:
 
     def start(self, name: str, argv: list[str]) -> None:
         log = self.log_dir / f"{name}.log"
-        with open(log, "wb") as fh:
-            self.children[name] = subprocess.Popen(
-                argv, env=self.env, stdin=subprocess.DEVNULL, stdout=fh, stderr=subprocess.STDOUT,
-                start_new_session=True, preexec_fn=self.preexec.get(name))
-        self.logs[name] = log
+        _spawn["busy"] = True           # until the child is in self.children (stop() sees it)
+        try:
+            with open(log, "wb") as fh:
+                self.children[name] = subprocess.Popen(
+                    argv, env=self.env, stdin=subprocess.DEVNULL, stdout=fh,
+                    stderr=subprocess.STDOUT, start_new_session=True,
+                    preexec_fn=self.preexec.get(name))
+            self.logs[name] = log
+        finally:
+            _spawn["busy"] = False
+        if _spawn["pending"] is not None:
+            signum, _spawn["pending"] = _spawn["pending"], None
+            raise _Interrupted(signum)
 
     def poll(self) -> dict[str, int]:
         return {n: p.returncode for n, p in self.children.items() if p.poll() is not None}
@@ -291,6 +305,9 @@ def run(args) -> int:
         raise UserError(f"--exchange-step {h}: expected a step in (0, 0.01] s")
     if h > sc.end_time_s:
         raise UserError(f"--exchange-step {h}: expected at most end_time_s ({sc.end_time_s} s)")
+    from dct_sim.config import step_count_problem
+    if step_count_problem(sc.end_time_s, h):
+        raise UserError(f"--exchange-step {h}: expected {step_count_problem(sc.end_time_s, h)}")
     if not (0 < args.tcu_rate <= 1e5):
         raise UserError(f"--tcu-rate {args.tcu_rate}: expected a rate in (0, 100000] Hz")
     if not (args.join_timeout > 0):
@@ -312,16 +329,24 @@ def run(args) -> int:
     replace = check_output_path(out, getattr(args, "force", False))   # before any node starts
     summary_path = Path(args.summary_json) if args.summary_json else None
     if summary_path is not None:
-        check_summary_path(summary_path)
+        check_summary_path(summary_path, out)
     timeline.mark("configuration and output checks")
 
     domain_id = None
     if os.environ.get("ROS_DOMAIN_ID", "").strip():
         print(f"dct-sim run: ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} (from the environment)",
               file=sys.stderr)
+        busy = None if args.tcu == "external" else \
+            rosenv.busy_domain_warning(os.environ["ROS_DOMAIN_ID"].strip())   # issue 10.2
+        if busy:                        # (--tcu external: the user's TCU is meant to be there)
+            print(f"dct-sim run: warning: {busy}", file=sys.stderr)
         env = rosenv.ros_child_env()
     else:
-        domain_id = rosenv.pick_free_domain_id()
+        try:                            # a free lock, and no DDS participant on the domain
+            domain_id = rosenv.pick_quiet_domain_id(on_busy=lambda d, ports: print(
+                f"dct-sim run: {rosenv.skipped_domain_note(d, ports)}", file=sys.stderr))
+        except RuntimeError as err:
+            raise UserError(str(err), code=1) from None
         env = rosenv.ros_child_env(domain_id=domain_id)
         print(f"dct-sim run: ROS_DOMAIN_ID={domain_id} (private to this run; set ROS_DOMAIN_ID "
               "to choose one)", file=sys.stderr)
@@ -484,18 +509,15 @@ def _child_failure(dead: dict, watcher) -> str:
     return who + (f": {st.reason}" if st is not None and st.reason else "")
 
 
-def check_summary_path(path: Path) -> None:
-    """``--summary-json``: refused before anything starts if it cannot be written."""
-    if path.is_dir():
-        raise UserError(f"--summary-json {path}: is a directory")
-    parent = path.absolute().parent
+def check_summary_path(path: Path, out: Path | None = None) -> None:
+    """``--summary-json``: refused before anything starts if it cannot be written (a
+    directory, not a file, parents that cannot be created, no write permission, inside the
+    bag ``out``): ``dct_sim.safe_io.check_output_file``."""
+    from dct_sim.safe_io import InputFileError, check_output_file
     try:
-        parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=parent):
-            pass
-    except OSError as err:
-        raise UserError(f"--summary-json {path}: cannot write in {parent} ({err.strerror})") \
-            from None
+        check_output_file(path, "--summary-json", not_inside=out)
+    except InputFileError as err:
+        raise UserError(str(err)) from None
 
 
 def check_output_path(out: Path, force: bool) -> bool:
