@@ -1,0 +1,119 @@
+"""Watchdogs around the master and the bag (issue 10): a stopped sim_clock is named by
+`dct-sim run` within seconds (it watches the master's status too), Ctrl-C pressed again and
+again ends everything with no traceback and no orphan, and a full disk is reported as "no space
+left on device" in one line with what the bag still holds."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import REPO, VENV_BIN, no_traceback
+from test_nodes_support import wait_until
+
+pytest.importorskip("dct_interfaces.msg", reason="dct_interfaces not built (run ./setup.sh)")
+
+DCT_SIM = str(VENV_BIN / "dct-sim")
+SOAK = str(REPO / "config" / "scenario_soak.yaml")
+
+
+def _kids(pid: int) -> dict[int, str]:
+    out = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+                cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out[int(entry.name)] = cmd
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _started(run) -> bool:
+    return "steps/s" in run.stderr() or not run.running()
+
+
+def test_a_stopped_master_is_named(procs, tmp_path):
+    run = procs.start([DCT_SIM, "run", "--config", SOAK, "--out", str(tmp_path / "bag")],
+                      name="dct-sim-run")
+    assert wait_until(lambda: _started(run), 120), run.describe()
+    kids = _kids(run.pid)
+    clock = [k for k, c in kids.items() if "dct-sim-sim_clock" in c]
+    assert clock, kids
+    os.kill(clock[0], signal.SIGSTOP)
+    t0 = time.monotonic()
+    try:
+        code = run.wait(30)
+    finally:
+        os.kill(clock[0], signal.SIGCONT) if _alive(clock[0]) else None
+    took = time.monotonic() - t0
+    assert code == 1, run.describe()
+    line = [x for x in run.stderr().splitlines() if x.startswith("dct-sim run: failed")]
+    assert len(line) == 1 and "sim_clock" in line[0] and "hangs or was stopped" in line[0], line
+    assert took < 10, took
+    assert wait_until(lambda: not any(_alive(k) for k in kids), 5.0), \
+        {k: c for k, c in kids.items() if _alive(k)}
+    assert no_traceback([run.stderr()])
+
+
+def test_repeated_ctrl_c_ends_everything_without_traceback(procs, tmp_path):
+    run = procs.start([DCT_SIM, "run", "--config", SOAK, "--out", str(tmp_path / "bag")],
+                      name="dct-sim-run")
+    assert wait_until(lambda: _started(run), 120), run.describe()
+    kids = _kids(run.pid)
+    for _ in range(5):                          # an impatient user
+        os.kill(run.pid, signal.SIGINT)
+        time.sleep(0.05)
+    assert run.wait(10) == 130, run.describe()
+    assert wait_until(lambda: not any(_alive(k) for k in kids), 5.0), \
+        {k: c for k, c in kids.items() if _alive(k)}
+    assert no_traceback([run.stderr(), run.stdout()])
+    assert (tmp_path / "bag" / "metadata.yaml").is_file()
+
+
+@pytest.fixture
+def small_volume(tmp_path):
+    """A 2 MiB tmpfs of our own (root only; skipped otherwise)."""
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    if os.geteuid() != 0:
+        pytest.skip("mounting a small tmpfs needs root")
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(mnt)],
+                       capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip()}")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
+
+
+def test_full_disk_is_reported_in_one_line_and_the_bag_says_what_it_holds(procs, small_volume):
+    out = small_volume / "bag"
+    run = procs.start([DCT_SIM, "run", "--config", SOAK, "--quiet", "--out", str(out)],
+                      name="dct-sim-run")
+    assert run.wait(120) == 1, run.describe()
+    line = [x for x in run.stderr().splitlines() if x.startswith("dct-sim run: failed")]
+    assert len(line) == 1, run.stderr()
+    assert "no space left on device" in line[0] and "recorder" in line[0], line[0]
+    assert "recoverable messages" in line[0], line[0]
+    assert no_traceback([run.stderr()])
+    # what was written before stays readable, and the metadata does not claim more
+    from dct_sim.bags.salvage import inspect_cut_short
+    found = inspect_cut_short(out)
+    assert found.messages > 0 and found.last_complete_step is not None, found
+    text = (out / "metadata.yaml").read_text()
+    assert "cut short" in text or "in progress" in text, text[:400]
