@@ -121,7 +121,8 @@ def test_sim_clock_interrupted_exit_code(procs):
 
 
 def test_parameters_answer_ros2_param_get_while_idle(procs, ros_observer):
-    """`ros2 param get /plant scenario.macro_step_s` (the parameter services work)."""
+    """`ros2 param get /plant scenario.exchange_step_s` (the parameter services work; the old name
+    `scenario.macro_step_s` still sets it at start)."""
     from rclpy.parameter_client import AsyncParameterClient
     child = procs.start(node_argv("plant", "scenario.macro_step_s:=0.0002",
                                   "scenario.plant_max_sub_step_s:=1e-05"), name="plant")
@@ -129,7 +130,7 @@ def test_parameters_answer_ros2_param_get_while_idle(procs, ros_observer):
     assert ros_observer.spin_until(lambda: "/plant" in ros_observer.node_names(), 10)  # node list
     client = AsyncParameterClient(ros_observer.node, "plant")
     assert client.wait_for_services(timeout_sec=10.0)
-    future = client.get_parameters(["scenario.macro_step_s", "use_sim_time", "config_file"])
+    future = client.get_parameters(["scenario.exchange_step_s", "use_sim_time", "config_file"])
     assert ros_observer.spin_until(future.done, 10.0)
     values = future.result().values
     assert values[0].double_value == 0.0002
