@@ -168,13 +168,14 @@ def declare_config(node, sections: Iterable[str], extra: Iterable[str] = ()):
                           "a path to a scenario YAML file")
     config = load_config(Path(path))
     params = section_parameters(config, sections)
+    overrides = getattr(node, "_parameter_overrides", {})
+    names = {name for name, *_ in params}
+    for old, new in ALIASES.items():      # a deprecated name sets the new parameter (and
+        if old in overrides and new in names and new not in overrides:    # `param get` says so)
+            overrides[new] = overrides[old]
     declared = node.declare_parameters("", [(name, default, start_only_descriptor()) for name, _s, _p, default
                                             in params])
     values = {p.name: p.value for p in declared}
-    overrides = getattr(node, "_parameter_overrides", {})
-    for old, new in ALIASES.items():      # a deprecated name sets the new parameter
-        if old in overrides and new in values and new not in overrides:
-            values[new] = overrides[old].value
     overridden = {name for name, _s, _p, default in params if plain(values[name]) != default}
     unknown = unknown_overrides(overrides, [CONFIG_FILE, *values, *extra, *ALIASES])
     if unknown:
