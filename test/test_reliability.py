@@ -121,7 +121,7 @@ def test_killed_node_is_named_and_the_bag_keeps_every_completed_step(procs, tmp_
     try:
         run = procs.start([DCT_SIM, "run", "--config", SOAK, "--out", str(out), "--quiet"],
                           name="dct-sim-run")
-        # mid-run: far enough in that the recorder has written a chunk (max_chunk_age_s 1 s)
+        # mid-run: far enough in that the recorder has written a chunk (max_chunk_age_s 0.5 s)
         got = log.wait(lambda m: m.state == STATE_RUNNING and m.step >= 300, 90)
         assert got is not None, run.describe()
         run_id = got[1].run_id

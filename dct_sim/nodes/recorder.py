@@ -20,7 +20,7 @@ Parameters (all optional):
 ``compression`` (string)     zstd (default), lz4 or none: MCAP chunk compression.
 ``chunk_size`` (int)         bytes of messages per chunk (default 1 MiB).
 ``max_chunk_age_s`` (double) a chunk is written at the latest this long after its first
-                             message (default 1.0), which bounds what a crash can lose.
+                             message (default 0.5), which bounds what a crash can lose.
 ``after_final`` (string)     ``exit`` (default): after acknowledging the final step,
                              keep recording until /dct/run/status reports the run DONE or FAILED
                              (or ``final_linger_s`` passes), close the bag and exit 0.
@@ -75,7 +75,7 @@ class Recorder:
 
     def __init__(self, node, bag_path: str, topics: list[str], lockstep: bool,
                  expected_topics: list[str], compression: str = "zstd",
-                 chunk_size: int = 1 << 20, max_chunk_age_s: float = 1.0,
+                 chunk_size: int = 1 << 20, max_chunk_age_s: float = 0.5,
                  after_final: str = "exit", final_linger_s: float = 1.0,
                  join_period_s: float = 0.2, queue_depth: int = 2000, batch_s: float = BATCH_S):
         from dct_interfaces.msg import LockstepAck
@@ -543,7 +543,7 @@ def main(argv: list[str] | None = None) -> int:
                 compression=p("compression", "zstd", "zstd, lz4 or none",
                               lambda v: v in ("zstd", "lz4", "none")),
                 chunk_size=p("chunk_size", 1 << 20, "a positive integer (bytes)", lambda v: v > 0),
-                max_chunk_age_s=p("max_chunk_age_s", 1.0, positive + " of seconds",
+                max_chunk_age_s=p("max_chunk_age_s", 0.5, positive + " of seconds",
                                   lambda v: v > 0),
                 after_final=p("after_final", "exit", "exit or continue",
                               lambda v: v in ("exit", "continue")),
