@@ -31,3 +31,12 @@ sleeve:
   seal_drag_viscous_n_s_m: 20.0 # F_L viscous part
   squeeze_film_n_s_m: 150.0     # F_F: squeezing the oil film between ring and cone
   ring_slide_friction: 0.10     # f_R: sleeve sliding over the ring teeth (eq. 7)
+contact:                        # penalty contacts of the end of the engagement (docs/SYNCHRONISER.md, "Contacts")
+  ring_stiffness_n_m: 5.0e6     # ring seat on the cone in series with the chamfer teeth: brass ring hoop stiffness 2 pi E A / R_C = 2 pi 100 GPa 20 mm2 / 32 mm = 3.9e8 N/m radial, times tan^2(6.5 deg) = 0.013 for the wedge: 5e6 N/m axial (the tooth contact, ~1e8, is far stiffer in series)
+  ring_damping_n_s_m: 800.0     # 2 zeta sqrt(k m_S) with zeta = 0.2 (restitution ~0.5: lubricated ring on a lined cone)
+  hub_stiffness_n_m: 1.0e8      # steel sleeve teeth on steel gear chamfers: ISO 6336 single-tooth stiffness c' ~ 14 N/(mm um) times ~7 mm of chamfer contact length shared by the teeth in contact
+  hub_damping_n_s_m: 1800.0     # 2 zeta sqrt(k m_S) with zeta = 0.1 (restitution ~0.73, oil-lubricated steel impact)
+  dog_stiffness_nm_rad: 5.0e5   # dog flanks: c' 14 N/(mm um) x 2 mm engaged width x 12 teeth sharing (a third of 36, pitch errors) = 3.4e8 N/m tangential, x R_I^2 (0.04 m)^2
+  dog_damping_nm_s_rad: 8.8     # 2 zeta sqrt(k J_pair) with zeta = 0.1 and J_pair = J_g2 J_s2/(J_g2 + J_s2) = 3.9e-3 kg m2
+  seal_coulomb_regularisation_m_s: 1.0e-3  # numerical: seal Coulomb drag ramps to zero below 1 mm/s so the sleeve held on the chamfers does not chatter
+  settled_speed_m_s: 0.02       # numerical: blocking steps are taken whole (exact powertrain step; the ring contact, 400 Hz, then has 25 steps a period) once the sleeve moves slower than 20 mm/s, ~5 ms after the ring-contact bump

@@ -19,8 +19,8 @@ from dct_sim.physics import powertrain as pt
 from dct_sim.physics.engine import EngineInputs, make_engine
 from dct_sim.physics.hydraulics import Actuator, ActuatorInputs
 from dct_sim.physics.numerics import nonfinite_fields, numerical_failure_text
-from dct_sim.physics.plant import BLOCKING, FREE_FLY_HUB, INDEXING, LOCKED, NEUTRAL, \
-    PHASE_NAMES, UNBLOCKING, Plant, PlantInputs
+from dct_sim.physics.plant import BLOCKING, EXTRA_OUTPUTS, FREE_FLY_HUB, INDEXING, LOCKED, \
+    NEUTRAL, PHASE_NAMES, UNBLOCKING, Plant, PlantInputs
 from dct_sim.physics.tcu import ReferenceTcu, TcuInputs, TcuParams
 
 SCALAR_FIELDS = (
@@ -38,6 +38,8 @@ SCALAR_FIELDS = (
 DOF_FIELDS = tuple((f"angle_{n}_rad", float) for n in pt.DOF_NAMES_OPEN) + \
     tuple((f"speed_{n}_rad_s", float) for n in pt.DOF_NAMES_OPEN)
 SERIES_DTYPE = np.dtype(list(SCALAR_FIELDS) + list(DOF_FIELDS))
+# plant outputs the ROS messages do not carry (yet): one row per macro step, beside the series
+EXTRA_DTYPE = np.dtype([(name, float) for name in EXTRA_OUTPUTS])
 
 EVENT_KEYS = ("solenoid_on_s", "sleeve_move_start_s", "ring_contact_s", "sync_complete_s",
               "unblock_s", "ring_release_s", "indexing_start_s", "lockup_s")
@@ -49,9 +51,10 @@ class Result:
     macro_step_s: float
     wall_time_s: float
     series: np.ndarray
+    extra: np.ndarray | None = None        # EXTRA_DTYPE rows, aligned with series
 
     def summary(self) -> dict:
-        return summarise(self.series, self.engine, self.macro_step_s, self.wall_time_s)
+        return summarise(self.series, self.engine, self.macro_step_s, self.wall_time_s, self.extra)
 
 
 _OPEN_FROM_CLOSED = np.array([i if i < pt.SYNC2 else i - 1 for i in range(len(pt.DOF_NAMES_OPEN))])
@@ -105,6 +108,7 @@ def simulate(config: SimConfig, engine_model: str | None = None, macro_step_s: f
     engine, tcu = make_engine(config.engine, engine_model), ReferenceTcu(tcu_params(config))
     clock = RunClock(config, h)
     rows: list[tuple] = []
+    extra: list[tuple] = []
     p_state, p_out = plant.initial()
     a_state, e_state, t_state = actuator.initial(p_out.sleeve_position_m), engine.initial(), tcu.initial()
     wall0 = last_report = time.perf_counter()
@@ -131,6 +135,7 @@ def simulate(config: SimConfig, engine_model: str | None = None, macro_step_s: f
                      a_out.supply_pressure_pa, a_out.piston_force_n,
                      a_out.force_velocity_gradient_n_s_m, a_out.engage_solenoid_on,
                      a_out.release_solenoid_on, cmd.engage_solenoid_on, *q.tolist(), *w.tolist()))
+        extra.append(tuple(getattr(p_out, name) for name in EXTRA_OUTPUTS))
         if clock.finished(k, p_out.locked):
             break
         p_in = PlantInputs(e_out.torque_nm, a_out.piston_force_n,
@@ -146,7 +151,8 @@ def simulate(config: SimConfig, engine_model: str | None = None, macro_step_s: f
                 last_report = now
                 progress(t_k, k / clock.n_max, int(k / (now - wall0)), PHASE_NAMES[p_out.phase])
     wall = time.perf_counter() - wall0
-    return Result(engine_model, h, wall, np.array(rows, dtype=SERIES_DTYPE))
+    return Result(engine_model, h, wall, np.array(rows, dtype=SERIES_DTYPE),
+                  np.array(extra, dtype=EXTRA_DTYPE))
 
 
 def _check_finite(what: str, outputs, t_s: float, phase: int, inputs) -> None:
@@ -184,9 +190,48 @@ def stick_slip_episodes(series: np.ndarray) -> int:
     return int(np.count_nonzero(stuck[:-1] & ~stuck[1:] & at_ring[1:]))
 
 
-def summarise(series: np.ndarray, engine: str, macro_step_s: float, wall_time_s: float) -> dict:
+def summarise(series: np.ndarray, engine: str, macro_step_s: float, wall_time_s: float,
+              extra: np.ndarray | None = None) -> dict:
+    """Events, stick-slip and the physical peaks of the engagement.
+
+    With ``extra`` (the monolith's EXTRA_DTYPE rows) the peaks are maxima over the plant
+    sub-steps; from a bag (no extra) they fall back to the macro-step means of the series.
+    ``peak_sync_torque_nm``: cone (+ chamfer) torque on gear2 while the sleeve is at the ring
+    (blocking and unblocking: the synchronising torque); ``peak_indexing_torque_nm``: the
+    gear-chamfer torque while indexing;
+    ``peak_engagement_torque_nm``: the dog-flank impact torque (the paper's lockup spike);
+    ``peak_ring_contact_force_n`` / ``peak_hub_contact_force_n``: axial contact force on the
+    sleeve at the ring chamfers (first bump) and at the gear chamfers (second bump);
+    ``peak_piston_force_n``: the actuator force applied to the sleeve.
+    ``lockup_impulse_nm`` is kept for compatibility: gear2's momentum jump at the merge divided
+    by the macro step, not a torque (about 0: the merge happens at zero relative speed).
+    """
+    phase = series["phase"]
+    n = len(series)
+    ring = (phase == BLOCKING) | (phase == UNBLOCKING)
+    hub = phase == INDEXING
+    if extra is not None and len(extra) == n and n > 1:
+        # row k+1 holds the step [t_k, t_k+1]; attribute it to the phase it started in
+        sync = np.r_[0.0, extra["sync_torque_peak_nm"][1:]]
+        contact = np.r_[0.0, extra["contact_force_peak_n"][1:]]
+        engage = extra["engagement_torque_peak_nm"]
+        piston = extra["piston_force_applied_peak_n"]
+        start_phase = np.r_[phase[0], phase[:-1]]
+        ring = (start_phase == BLOCKING) | (start_phase == UNBLOCKING)
+        hub = start_phase == INDEXING
+        source = "sub-step maxima"
+    else:
+        sync = np.abs(series["sync_torque_nm"])
+        contact = np.where(ring | hub, series["sleeve_force_n"], 0.0)
+        engage = np.where(phase == LOCKED, np.abs(series["sync_torque_nm"]), 0.0)
+        piston = series["piston_force_n"]
+        source = "macro-step means"
+
+    def peak(values, mask=None):
+        v = values if mask is None else values[mask]
+        return float(np.max(v)) if len(v) else 0.0
+
     impulse = series["lockup_impulse_nm"]
-    torque = np.where(impulse > 0, series["sync_torque_nm"] * 0, series["sync_torque_nm"])
     return {
         "engine": engine,
         "sim_time_s": float(series["time_s"][-1]),
@@ -194,7 +239,13 @@ def summarise(series: np.ndarray, engine: str, macro_step_s: float, wall_time_s:
         "macro_step_s": macro_step_s,
         "events": events(series),
         "stick_slip_episodes": stick_slip_episodes(series),
-        "peak_sync_torque_nm": float(np.max(np.abs(torque))) if len(torque) else 0.0,
+        "peak_sync_torque_nm": peak(sync, ring),
+        "peak_indexing_torque_nm": peak(sync, hub),
+        "peak_engagement_torque_nm": peak(engage),
+        "peak_ring_contact_force_n": peak(contact, ring),
+        "peak_hub_contact_force_n": peak(contact, hub),
+        "peak_piston_force_n": peak(piston),
+        "peaks_from": source,
         "lockup_impulse_nm": float(np.max(impulse)) if len(impulse) else 0.0,
     }
 

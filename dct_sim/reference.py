@@ -39,8 +39,14 @@ def format_summary(summary: dict) -> str:
         shown = "never" if value is None else f"{value * 1e3:8.2f} ms"
         lines.append(f"  {key:22s} {shown}")
     lines.append(f"  stick-slip episodes    {summary['stick_slip_episodes']}")
-    lines.append(f"  peak sync torque       {summary['peak_sync_torque_nm']:.1f} Nm")
-    lines.append(f"  lockup impulse         {summary['lockup_impulse_nm']:.1f} Nm (equivalent over one step)")
+    lines.append(f"  peak sync torque       {summary['peak_sync_torque_nm']:.1f} Nm (cone, sleeve at the ring)")
+    if "peak_engagement_torque_nm" in summary:
+        lines.append(f"  peak indexing torque   {summary['peak_indexing_torque_nm']:.1f} Nm (gear chamfers)")
+        lines.append(f"  peak engagement torque {summary['peak_engagement_torque_nm']:.1f} Nm (dog-flank impact)")
+        lines.append(f"  peak contact force     {summary['peak_ring_contact_force_n']:.0f} N at the ring, "
+                     f"{summary['peak_hub_contact_force_n']:.0f} N at the gear (second bump)")
+        lines.append(f"  peak piston force      {summary['peak_piston_force_n']:.0f} N")
+    lines.append(f"  lockup impulse         {summary['lockup_impulse_nm']:.1f} Nm (momentum jump at the merge / step: not a torque)")
     return "\n".join(lines)
 
 

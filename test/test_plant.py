@@ -32,11 +32,62 @@ def test_scenario_reaches_lockup_with_events_in_order(runs, engine):
     assert set(range(8)) <= set(seen)
 
 
-def test_sleeve_held_while_blocking(runs, cfg):
-    s = runs["mean"].series
-    x = s["sleeve_position_m"][s["phase"] == pl.BLOCKING]
-    assert np.all(np.abs(x - cfg.synchroniser.sleeve.ring_contact_position_m) < 1e-12)
-    assert np.all(s["sleeve_velocity_m_s"][s["phase"] == pl.BLOCKING] == 0.0)
+def test_sleeve_rests_on_the_compliant_ring_while_blocking(runs, cfg):
+    """Blocking: the sleeve keeps its inertia and sits on the ring-chamfer contact (penalty
+    spring-damper); once the ring-contact bump has decayed its deflection is the contact force
+    over the contact stiffness, never more than the supply-limited piston force allows."""
+    s, extra = runs["mean"].series, runs["mean"].extra
+    ct, sl, hy = cfg.synchroniser.contact, cfg.synchroniser.sleeve, cfg.hydraulics
+    blocking = s["phase"] == pl.BLOCKING
+    t_contact = s["time_s"][blocking][0]
+    settled = blocking & (s["time_s"] > t_contact + 0.01)     # the bump decays in ~5 ms
+    assert np.all(np.abs(s["sleeve_velocity_m_s"][settled]) < ct.settled_speed_m_s)
+    deflection = s["sleeve_position_m"][settled] - sl.ring_contact_position_m
+    f_max = np.pi * hy.piston_diameter_m ** 2 / 4 * (hy.supply_pressure_pa - hy.exhaust_pressure_pa)
+    assert np.all(deflection > 0) and np.all(deflection < f_max / ct.ring_stiffness_n_m)
+    force = extra["contact_force_n"][settled]
+    assert np.allclose(force, ct.ring_stiffness_n_m * deflection, rtol=0.02)
+    # the bump at ring contact is a physical impact: above the static force, below v sqrt(k m)
+    k = int(np.flatnonzero(blocking)[0])
+    v_hit = s["sleeve_velocity_m_s"][k - 1]
+    bump = runs["mean"].summary()["peak_ring_contact_force_n"]
+    assert f_max < bump < v_hit * np.sqrt(ct.ring_stiffness_n_m * sl.mass_kg) + f_max
+
+
+def test_piston_force_never_exceeds_what_the_pressures_give(runs, cfg):
+    """The plant's first-order extrapolation of the piston force stays within the supply-limited
+    force A (p_supply - p_exhaust) or the force the chambers hold at the step start."""
+    hy = cfg.hydraulics
+    f_max = np.pi * hy.piston_diameter_m ** 2 / 4 * (hy.supply_pressure_pa - hy.exhaust_pressure_pa)
+    for run in runs.values():
+        s, extra = run.series, run.extra
+        bound = np.maximum(f_max, s["piston_force_n"][:-1])       # row k: actuator at t_k
+        applied = extra["piston_force_applied_peak_n"][1:]        # row k+1: step [t_k, t_k+1]
+        assert np.all(applied <= bound + 1e-9)
+        assert np.max(applied) > 0.95 * f_max                    # the bound is reached
+
+
+def test_ring_slide_friction_of_eq7_slows_the_free_fly(cfg):
+    """Eq. 7: f_R T_ST / R_I resists the sleeve sliding over the ring in free fly to the hub."""
+    import dataclasses
+    plant = pl.Plant(cfg)
+    state, _ = plant.initial()
+    sl = cfg.synchroniser.sleeve
+    state = state._replace(phase=pl.FREE_FLY_HUB, sleeve_position_m=sl.ring_contact_position_m + 6e-4,
+                           sleeve_velocity_m_s=0.2)
+    inputs = pl.PlantInputs(326.0, 300.0)
+    with_friction = plant.step(state, inputs, 1e-4)[0].sleeve_velocity_m_s
+    cfg0 = dataclasses.replace(cfg, synchroniser=dataclasses.replace(
+        cfg.synchroniser, sleeve=dataclasses.replace(sl, ring_slide_friction=0.0)))
+    without = pl.Plant(cfg0).step(state, inputs, 1e-4)[0].sleeve_velocity_m_s
+    q, w = state.angle_rad, state.speed_rad_s
+    u = np.zeros(15)
+    u[pt.ENGINE] = 326.0
+    t_st = plant._sticking_torque(q, w, u[[pt.GEAR2, pt.SYNC2]])
+    expected_dv = sl.ring_slide_friction * abs(t_st) / cfg.synchroniser.chamfer.pitch_radius_m \
+        / sl.mass_kg * 1e-4
+    assert without - with_friction == pytest.approx(expected_dv, rel=0.05)
+    assert expected_dv > 0
 
 
 def test_harmonic_engine_adds_stick_slip(runs):
@@ -53,20 +104,27 @@ def test_dof_count_switches_at_lockup(cfg):
 
 
 def test_lockup_conserves_gear_and_sleeve_momentum(runs, cfg):
+    """The dog-flank impact is a contact (spring-damper in the exact step); the pair is merged
+    at zero relative speed, so the merge itself moves (almost) no momentum."""
     s = runs["mean"].series
     k = int(np.flatnonzero(s["locked"])[0])
     J = pt.build_matrices(cfg.powertrain, locked=False).J
     jg, js = J[pt.GEAR2, pt.GEAR2], J[pt.SYNC2, pt.SYNC2]
     g2 = f"speed_{pt.DOF_NAMES_OPEN[pt.GEAR2]}_rad_s"
     s2 = f"speed_{pt.DOF_NAMES_OPEN[pt.SYNC2]}_rad_s"
-    l_before = jg * s[g2][k - 1] + js * s[s2][k - 1]
-    l_after = jg * s[g2][k] + js * s[s2][k]
-    jump_gear = abs(jg * (s[g2][k] - s[g2][k - 1]))
     assert s[g2][k] == s[s2][k]
-    # the impulse moves momentum between gear2 and sync2; their sum changes only by what the
-    # shafts pass on over one step
-    assert abs(l_after - l_before) < 0.5 * jump_gear
-    assert runs["mean"].summary()["lockup_impulse_nm"] > 0
+    summ = runs["mean"].summary()
+    # momentum jump at the merge, as a torque over one macro step, is tiny beside the impact
+    assert summ["lockup_impulse_nm"] < 0.1 * summ["peak_engagement_torque_nm"]
+    # the impact happened before the merge: flank torque seen while still unmerged
+    extra = runs["mean"].extra
+    flank = np.flatnonzero(extra["engagement_torque_peak_nm"] > 0)
+    assert flank.size and flank[0] <= k and np.all(~s["locked"][flank[:-1]])
+    # the dog stiffness sets the impact: torque / stiffness is a fraction of the free play
+    ch = cfg.synchroniser.chamfer
+    assert summ["peak_engagement_torque_nm"] / cfg.synchroniser.contact.dog_stiffness_nm_rad \
+        < ch.hub_gap_half_width_rad
+    del jg, js
 
 
 def test_sticking_torque_makes_the_accelerations_equal(cfg):

@@ -105,6 +105,7 @@ class Actuator:
         g = self.p.bulk_modulus_pa / volume_m3 * h
         p_exh = self.p.exhaust_pressure_pa
         p = p_old
+        p_prev_floor = False
         for _ in range(30):
             q_in, dq_in = self._flow(self._orifice_k, p_src - p)
             q_lk, dq_lk = self._flow(self._leak_k, p - p_exh)
@@ -113,7 +114,10 @@ class Actuator:
             dp = res / jac
             p -= dp
             if p < 0.0:              # no pressure below zero: cavitation floor
+                if p_prev_floor:     # the solution lies below zero again: the chamber cavitates
+                    return 0.0
                 p = 0.0
+            p_prev_floor = p == 0.0
             if abs(dp) < 1e-3:       # 1 mPa
                 return p
         raise FloatingPointError(
@@ -121,10 +125,10 @@ class Actuator:
             f"(pressure {p:.6g} Pa, last correction {dp:.3g} Pa, source {p_src:.6g} Pa, "
             f"volume {volume_m3:.3g} m^3, volume rate {dvdt:.3g} m^3/s)")
 
-    def _settled(self, p: float, p_src: float, h: float) -> bool:
-        """Would the pressure move by less than 100 Pa over h with the sleeve at rest?"""
+    def _settled(self, p: float, p_src: float, h: float, dvdt: float = 0.0) -> bool:
+        """Would the pressure move by less than 100 Pa over h (chamber volume changing at dvdt)?"""
         q = self._flow(self._orifice_k, p_src - p)[0] - self._flow(self._leak_k, p - self.p.exhaust_pressure_pa)[0]
-        return abs(q) * self.p.bulk_modulus_pa / self.p.dead_volume_m3 * h < 100.0
+        return abs(q - dvdt) * self.p.bulk_modulus_pa / self.p.dead_volume_m3 * h < 100.0
 
     def _advance(self, p1: float, p2: float, x0: float, x1: float, h_total: float,
                  active: tuple) -> tuple[float, float]:
@@ -134,8 +138,9 @@ class Actuator:
         p_src1 = supply if engage else self.p.exhaust_pressure_pa
         p_src2 = supply if release else self.p.exhaust_pressure_pa
         n = max(1, math.ceil(h_total / self.p.sub_step_s - 1e-9))
-        if n > 1 and x1 == x0 and self._settled(p1, p_src1, h_total) and self._settled(p2, p_src2, h_total):
-            n = 1          # sleeve at rest, chambers at equilibrium: one L-stable step is exact enough
+        dvdt = self.area_m2 * (x1 - x0) / h_total
+        if n > 1 and self._settled(p1, p_src1, h_total, dvdt) and self._settled(p2, p_src2, h_total, -dvdt):
+            n = 1          # chambers at equilibrium (sleeve at rest or all but): one L-stable step is enough
         h = h_total / n
         v = (x1 - x0) / h_total
         a = self.area_m2

@@ -30,6 +30,15 @@ def _field_names(record) -> tuple[str, ...]:
 def nonfinite_fields(record) -> list[str]:
     """Names of the non-finite float fields (or float array fields) of a physics outputs
     record (a NamedTuple or dataclass) -- what a node checks before it publishes."""
+    if isinstance(record, tuple):     # NamedTuple fast path: all floats finite, arrays finite
+        total = 0.0
+        for v in record:
+            if type(v) is float:
+                total += v
+            elif hasattr(v, "dtype") and v.dtype.kind == "f":
+                total += float(v.sum())
+        if _isfinite(total):
+            return []
     bad = []
     for name in _field_names(record):
         v = getattr(record, name)

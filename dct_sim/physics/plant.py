@@ -71,7 +71,20 @@ class PlantOutputs(NamedTuple):
     engine_speed_rad_s: float
     engine_crank_angle_rad: float
     vehicle_resistance_torque_nm: float
-    lockup_impulse_nm: float               # |angular impulse| of lockup / step length, else 0
+    lockup_impulse_nm: float               # |gear2 momentum jump at the merge| / step length (not a
+                                           # physical torque; ~0 since the merge is at zero slip)
+    piston_force_applied_n: float = 0.0    # actuator force applied to the sleeve (clamped), step mean
+    piston_force_applied_peak_n: float = 0.0   # ... its maximum over the sub-steps
+    contact_force_n: float = 0.0           # axial chamfer contact force (ring or gear), step mean
+    contact_force_peak_n: float = 0.0      # ... its maximum over the sub-steps
+    engagement_torque_nm: float = 0.0      # dog-flank torque on gear2, step mean
+    engagement_torque_peak_nm: float = 0.0  # ... max |.| over the sub-steps
+    sync_torque_peak_nm: float = 0.0       # max |cone + chamfer torque| over the sub-steps
+
+
+EXTRA_OUTPUTS = ("piston_force_applied_n", "piston_force_applied_peak_n", "contact_force_n",
+                 "contact_force_peak_n", "engagement_torque_nm", "engagement_torque_peak_nm",
+                 "sync_torque_peak_nm")
 
 
 class _Discretisation:
@@ -129,14 +142,27 @@ class Plant:
         self.half_pitch = sy.hub_half_pitch_rad(ch)
         self.hub_depth = sy.hub_chamfer_depth_m(ch)
         self.visc_contact = sy.viscous_cone_coefficient(cone, cone.oil_film_contact_m)
+        hy = config.hydraulics
+        self.f_max_n = math.pi * hy.piston_diameter_m ** 2 / 4 * (hy.supply_pressure_pa - hy.exhaust_pressure_pa)
+        ct = self.sp.contact
+        a = np.zeros(n)
+        a[G2], a[S2] = 1.0, -1.0
+        self.K_dog = self.K + ct.dog_stiffness_nm_rad * np.outer(a, a)
+        self.C_dog = self.C + ct.dog_damping_nm_s_rad * np.outer(a, a)
 
     # --- helpers -------------------------------------------------------------------------
-    def _discretisation(self, reduced: bool, h: float) -> _Discretisation:
+    def _discretisation(self, reduced, h: float) -> _Discretisation:
+        """reduced: False (15 DOF), True (gear2 and sync2 merged) or "dog" (15 DOF with the
+        dog-flank contact spring-damper between gear2 and sync2)."""
         key = (reduced, h)
         d = self._disc.get(key)
         if d is None:
-            d = _Discretisation(self.Jr, self.Cr, self.Kr, h) if reduced else \
-                _Discretisation(self.J, self.C, self.K, h)
+            if reduced == "dog":
+                d = _Discretisation(self.J, self.C_dog, self.K_dog, h)
+            elif reduced:
+                d = _Discretisation(self.Jr, self.Cr, self.Kr, h)
+            else:
+                d = _Discretisation(self.J, self.C, self.K, h)
             self._disc[key] = d
         return d
 
@@ -148,7 +174,15 @@ class Plant:
         return engine.step(engine.initial(), EngineInputs(w0, 0.0, sc.throttle), 0.0)[1].torque_nm
 
     def _force(self, inputs: PlantInputs, v: float) -> float:
-        return inputs.piston_force_n + inputs.force_velocity_gradient_n_s_m * (v - inputs.force_velocity_m_s)
+        """Piston force at sleeve velocity v (first-order coupling), kept within what the
+        pressures can give: the supply-limited force A (p_supply - p_exhaust), or the force the
+        chambers hold now if that is larger (a chamber compressed above supply by a sleeve
+        pushed back). The linear extrapolation of the quasi-steady force/velocity gradient
+        alone overshoots it when the sleeve stops suddenly (477 N against 342 N at ring
+        contact before this bound)."""
+        f0 = inputs.piston_force_n
+        f = f0 + inputs.force_velocity_gradient_n_s_m * (v - inputs.force_velocity_m_s)
+        return min(max(f, min(-self.f_max_n, f0)), max(self.f_max_n, f0))
 
     def _viscous_coefficient(self, x: float) -> float:
         cone = self.sp.cone
@@ -192,13 +226,28 @@ class Plant:
         n_fine = max(1, math.ceil(dt / self.max_sub_step_s - 1e-9))
         if n_fine > 1 and self._quiet(state, inputs):
             coarse = self._advance(state, inputs, dt, 1)
-            if coarse[0].phase == state.phase and coarse[0].cone_stuck == state.cone_stuck:
+            c = coarse[0]
+            if c.phase == state.phase and c.cone_stuck == state.cone_stuck \
+                    and c.locked == state.locked and not self._on_dog_flank(c):
                 return coarse
         return self._advance(state, inputs, dt, n_fine)
 
+    def _on_dog_flank(self, state: PlantState) -> bool:
+        if state.phase != LOCKED or state.locked:
+            return False
+        d = state.hub_offset_rad + state.angle_rad[G2] - state.angle_rad[S2] - state.rel_ref_rad
+        return abs(d) > self.sp.chamfer.hub_gap_half_width_rad
+
     def _quiet(self, state: PlantState, inputs: PlantInputs) -> bool:
-        if state.phase == LOCKED or state.phase == BLOCKING:
+        """May the step be tried whole (then redone in sub-steps if the phase, stiction or
+        lockup changes, or a dog flank is reached)? Smooth phases only: no contact active."""
+        if state.phase == LOCKED:         # merged, or in the dog free play off the flanks
+            return not self._on_dog_flank(state)
+        if state.phase == FREE_FLY_HUB:   # no contact; reaching the gear chamfers changes phase
             return True
+        if state.phase == BLOCKING:       # sleeve settled on the ring chamfers
+            return abs(state.sleeve_velocity_m_s) < self.sp.contact.settled_speed_m_s \
+                and state.sleeve_position_m > self.sp.sleeve.ring_contact_position_m
         if state.phase == NEUTRAL:
             sl = self.sp.sleeve
             return self._force(inputs, 0.0) <= sl.detent_preload_n + sl.seal_drag_coulomb_n
@@ -211,142 +260,178 @@ class Plant:
         phase, stuck, locked = state.phase, state.cone_stuck, state.locked
         s, rel_ref, hub_off, d_off = state.slip_sign, state.rel_ref_rad, state.hub_offset_rad, \
             state.merge_offset_rad
-        sl, ch, cone = self.sp.sleeve, self.sp.chamfer, self.sp.cone
-        sum_cone = sum_chamfer = sum_sync = sum_axial = 0.0   # means over the step, on gear2
+        sl, ch, cone, ct = self.sp.sleeve, self.sp.chamfer, self.sp.cone, self.sp.contact
+        x_ring = sl.ring_contact_position_m
+        gap = ch.hub_gap_half_width_rad
+        acc = [0.0] * 11                      # sums (means over the step) and peaks
         impulse_nm = 0.0
         u = np.zeros(q.shape[0])
         t_v = 0.0
+        d_open, d_red, d_dog = (self._discretisation(key, h) for key in (False, True, "dog"))
         for _ in range(n_sub):
             u[:] = 0.0
-            u[pt.ENGINE] = inputs.engine_torque_nm
+            u[pt.ENGINE] = inputs.engine_torque_nm            # the engine torque of this sub-step
             t_v = resistance_torque_nm(self.vp, w[pt.VEHICLE])
             u[pt.VEHICLE] = -t_v
-            slip = w[G2] - w[S2]
-            t_cone = t_chamfer = t_sync = f_axial = 0.0
-            # ---- synchroniser torque and free sleeve motion for this sub-step -----------
-            if phase in (NEUTRAL, DETENT, FREE_FLY_RING, FREE_FLY_HUB):
-                f_h = self._force(inputs, v)
-                if phase == FREE_FLY_HUB:
-                    t_cone = -self.visc_contact * slip
-                    resist = math.copysign(sy.ring_slide_friction_n(sl, ch, t_cone), v)
-                else:
-                    t_cone = -self._viscous_coefficient(x) * slip
-                    resist = sy.detent_force_n(sl, x)
-                    if phase == FREE_FLY_RING:
-                        resist += sy.squeeze_film_n(sl, v)
-                t_sync = t_cone
-                f_axial = max(f_h, 0.0)
-                if phase == NEUTRAL and f_h <= sl.detent_preload_n + sl.seal_drag_coulomb_n:
+            slip = w.item(G2) - w.item(S2)
+            t_cone = t_chamfer = t_dog = f_contact = 0.0
+            dog_contact, dog_sign = False, 0.0
+            f_act = self._force(inputs, v)
+            # ---- synchroniser torque and sleeve motion for this sub-step -------------------
+            if phase in (NEUTRAL, DETENT, FREE_FLY_RING):
+                t_cone = -self._viscous_coefficient(x) * slip
+                resist = sy.detent_force_n(sl, x)
+                if phase == FREE_FLY_RING:
+                    resist += sy.squeeze_film_n(sl, v)
+                f_axial = max(f_act, 0.0)
+                if phase == NEUTRAL and f_act <= sl.detent_preload_n + sl.seal_drag_coulomb_n:
                     x = v = 0.0
                 else:
                     if phase == NEUTRAL:
                         phase = DETENT
                     drag = sy.seal_drag_n(sl, v) if v != 0.0 else sl.seal_drag_coulomb_n
-                    v += (f_h - resist - drag) / sl.mass_kg * h
+                    v += (f_act - resist - drag) / sl.mass_kg * h
                     x += v * h
-            elif phase == BLOCKING:
-                f_axial = max(self._force(inputs, v), 0.0)
-                t_b = sy.chamfer_torque_nm(ch, f_axial)
-                t_chamfer = -s * t_b
-                if stuck:
+            else:
+                resist = 0.0
+                if phase == BLOCKING:                          # ring on its index lug
+                    f_contact = sy.penalty_force_n(ct.ring_stiffness_n_m, ct.ring_damping_n_s_m,
+                                                   x - x_ring, v)
+                    t_b = sy.chamfer_torque_nm(ch, f_contact)
+                    t_chamfer = -s * t_b
+                    if stuck:
+                        t_st = self._sticking_torque(q, w, u[[G2, S2]])
+                        t_lim = sy.cone_friction_torque_nm(cone, f_contact, static=True)
+                        if s * t_st < -t_lim:                  # breakaway: the cone slips again
+                            stuck = False
+                            t_cone = -s * sy.cone_friction_torque_nm(cone, f_contact)
+                        elif s * t_st <= -t_b:                 # ring held on its index lug
+                            t_cone = t_st
+                        else:                                  # chamfer torque wins: unblocking
+                            phase, rel_ref = UNBLOCKING, q[G2] - q[S2]
+                            t_cone = t_chamfer = -s * min(t_b, t_lim)
+                    else:
+                        direction = 1.0 if slip > 0 else -1.0 if slip < 0 else float(s)
+                        t_cone = -direction * sy.cone_friction_torque_nm(cone, f_contact)
+                    t_sync = t_cone                            # the chamfer torque acts on the ring
+                elif phase == UNBLOCKING:                      # ring turned back with the gear
+                    progress = -s * (q.item(G2) - q.item(S2) - rel_ref)
+                    f_contact = sy.penalty_force_n(
+                        ct.ring_stiffness_n_m, ct.ring_damping_n_s_m,
+                        x - (x_ring + progress * self.travel_per_rad), v + s * slip * self.travel_per_rad)
+                    t_b = sy.chamfer_torque_nm(ch, f_contact, sleeve_forward=v >= 0.0)
+                    t_lim = sy.cone_friction_torque_nm(cone, f_contact, static=True)
+                    t_cone = t_chamfer = -s * min(t_b, t_lim)  # ring between: in series
+                elif phase == FREE_FLY_HUB:                    # eq. 7: sliding over the ring teeth
+                    t_cone = -self.visc_contact * slip
                     t_st = self._sticking_torque(q, w, u[[G2, S2]])
-                    t_lim = sy.cone_friction_torque_nm(cone, f_axial, static=True)
-                    if s * t_st < -t_lim:                      # breakaway: the cone slips again
-                        stuck = False
-                        t_cone = -s * sy.cone_friction_torque_nm(cone, f_axial)
-                    elif s * t_st <= -t_b:                     # ring held on its index lug
-                        t_cone = t_st
-                    else:                                      # chamfer torque wins: unblocking
-                        phase, rel_ref = UNBLOCKING, q[G2] - q[S2]
-                        t_cone = t_chamfer = -s * min(t_b, t_lim)
-                else:
-                    direction = 1.0 if slip > 0 else -1.0 if slip < 0 else float(s)
-                    t_cone = -direction * sy.cone_friction_torque_nm(cone, f_axial)
-                t_sync = t_cone
-            elif phase == UNBLOCKING:
-                f_axial = max(self._force(inputs, v) - sy.seal_drag_n(sl, v), 0.0)
-                t_b = sy.chamfer_torque_nm(ch, f_axial, sleeve_forward=v >= 0.0)
-                t_lim = sy.cone_friction_torque_nm(cone, f_axial, static=True)
-                t_cone = t_chamfer = t_sync = -s * min(t_b, t_lim)   # ring between: in series
-            elif phase == INDEXING:
-                f_axial = max(self._force(inputs, v) - sy.seal_drag_n(sl, v), 0.0)
-                sigma = 1.0 if hub_off >= 0 else -1.0
-                t_chamfer = -sigma * sy.chamfer_torque_nm(ch, f_axial, sleeve_forward=v >= 0.0)
-                t_cone = -self.visc_contact * slip
-                t_sync = t_cone + t_chamfer
+                    resist = sy.ring_slide_friction_n(sl, ch, t_st) \
+                        * max(-1.0, min(1.0, v / ct.seal_coulomb_regularisation_m_s))
+                elif phase == INDEXING:                        # sleeve on the gear (hub) chamfers
+                    delta = self._wrap_hub(hub_off + q.item(G2) - q.item(S2) - rel_ref)
+                    sigma = 1.0 if delta >= 0 else -1.0
+                    f_contact = sy.penalty_force_n(
+                        ct.hub_stiffness_n_m, ct.hub_damping_n_s_m, x - self._hub_surface_m(delta),
+                        v + sigma * slip * self.travel_per_rad)
+                    t_chamfer = -sigma * sy.chamfer_torque_nm(ch, f_contact, sleeve_forward=v >= 0.0)
+                    t_cone = -self.visc_contact * slip
+                elif not locked:                               # LOCKED: in the dog gaps, free play
+                    t_cone = -self.visc_contact * slip
+                    d = hub_off + q.item(G2) - q.item(S2) - rel_ref
+                    if abs(d) > gap:                           # on a dog flank
+                        dog_contact, dog_sign = True, (1.0 if d > 0 else -1.0)
+                        t_dog = -(ct.dog_stiffness_nm_rad * (d - dog_sign * gap)
+                                  + ct.dog_damping_nm_s_rad * slip)
+                drag = sy.seal_drag_regularised_n(sl, v, ct.seal_coulomb_regularisation_m_s)
+                v += (f_act - drag - resist - f_contact) / sl.mass_kg * h
+                x += v * h
+                if phase == LOCKED and x >= sl.engaged_position_m:   # end stop
+                    x, v = sl.engaged_position_m, 0.0
+                f_axial = f_contact if phase in (BLOCKING, UNBLOCKING, INDEXING) else max(f_act, 0.0)
+            if phase != BLOCKING:
+                t_sync = t_cone if phase == UNBLOCKING else t_cone + t_chamfer
             # ---- powertrain sub-step ----------------------------------------------------
             if locked or (stuck and phase == BLOCKING):
                 ur = self.T.T @ u - self.kd_r * d_off
-                qr, wr = self._discretisation(True, h).step(q[self.keep], w[self.keep], ur)
+                qr, wr = d_red.step(q[self.keep], w[self.keep], ur)
                 q[self.keep], w[self.keep] = qr, wr
                 q[G2], w[G2] = q[S2] + d_off, w[S2]
             else:
                 u[G2] += t_sync
                 u[S2] -= t_sync
-                q, w = self._discretisation(False, h).step(q, w, u)
+                if dog_contact:       # flank spring-damper inside the exact step, offset in u
+                    k0 = ct.dog_stiffness_nm_rad * (rel_ref - hub_off + dog_sign * gap)
+                    u[G2] += k0
+                    u[S2] -= k0
+                    q, w = d_dog.step(q, w, u)
+                else:
+                    q, w = d_open.step(q, w, u)
                 if phase == BLOCKING and not stuck and slip != 0.0 and (w[G2] > w[S2]) != (slip > 0):
                     stuck = True                               # slip crossed zero: stick
                     w[G2] = w[S2] = (self.jg2 * w[G2] + self.js2 * w[S2]) / (self.jg2 + self.js2)
                     d_off = q[G2] - q[S2]
-            # ---- phase boundaries and kinematic sleeve phases ---------------------------
-            rel = q[G2] - q[S2]
+            t_sync += t_dog
+            # ---- phase boundaries -------------------------------------------------------
+            rel = q.item(G2) - q.item(S2)
             if phase == DETENT and x <= 0.0 or phase == FREE_FLY_RING and x <= 0.0:
                 x, v, phase = 0.0, 0.0, NEUTRAL
             elif phase == DETENT and x >= sl.detent_travel_m:
                 phase = FREE_FLY_RING
-            elif phase == FREE_FLY_RING and x >= sl.ring_contact_position_m:
-                x, v, phase, stuck = sl.ring_contact_position_m, 0.0, BLOCKING, False
+            elif phase == FREE_FLY_RING and x >= x_ring:       # sleeve meets the ring chamfers
+                phase, stuck = BLOCKING, False
                 s = 1 if w[G2] >= w[S2] else -1
             elif phase == UNBLOCKING:
                 progress = -s * (rel - rel_ref)
-                x_new = sl.ring_contact_position_m + progress * self.travel_per_rad
-                x, v = x_new, (x_new - x) / h
                 if progress <= 0.0:                            # ring back on its lug
-                    phase, x, v, stuck = BLOCKING, sl.ring_contact_position_m, 0.0, False
+                    phase, stuck = BLOCKING, False
                 elif progress >= self.unblock_angle_rad:       # ring chamfers passed
                     phase, stuck, rel_ref = FREE_FLY_HUB, False, rel
-                    x, v = sl.ring_contact_position_m + ch.ring_chamfer_depth_m, max(v, 0.0)
-            elif phase == FREE_FLY_HUB:
+            elif phase in (FREE_FLY_HUB, INDEXING):
                 delta = self._wrap_hub(hub_off + rel - rel_ref)
-                if abs(delta) <= ch.hub_gap_half_width_rad:
-                    if x >= sl.hub_contact_position_m + self.hub_depth:
-                        phase = LOCKED
-                elif x >= self._hub_surface_m(delta):
-                    phase, rel_ref, hub_off = INDEXING, rel, delta
-                    x, v = self._hub_surface_m(delta), 0.0
-            elif phase == INDEXING:
-                delta = hub_off + rel - rel_ref
-                x_new = self._hub_surface_m(delta)
-                x, v = x_new, (x_new - x) / h
-                if abs(delta) <= ch.hub_gap_half_width_rad:
-                    phase, x = LOCKED, sl.hub_contact_position_m + self.hub_depth
-                elif abs(delta) >= self.half_pitch:            # pushed back over the tooth tip
-                    phase, x, v = FREE_FLY_HUB, sl.hub_contact_position_m, 0.0
-                    hub_off, rel_ref = self._wrap_hub(delta), rel
-            if phase == LOCKED and not locked:                 # lockup: merge, momentum kept
+                if abs(delta) <= gap:
+                    if x >= sl.hub_contact_position_m + self.hub_depth:   # into the dog gaps
+                        phase, hub_off, rel_ref = LOCKED, delta, rel
+                    else:
+                        phase = FREE_FLY_HUB
+                elif x > self._hub_surface_m(delta):
+                    phase = INDEXING
+                else:
+                    phase = FREE_FLY_HUB
+            elif phase == LOCKED and dog_contact and dog_sign * (w[G2] - w[S2]) <= 0.0:
+                # the flank impact has stopped the relative motion (peak compression): merge
+                # the pair; momentum exact, the contact's stored energy is dropped (restitution
+                # 0 from here on, see docs/SYNCHRONISER.md)
                 locked, stuck = True, False
                 w_common = (self.jg2 * w[G2] + self.js2 * w[S2]) / (self.jg2 + self.js2)
                 impulse_nm = self.jg2 * (w_common - w[G2]) / dt
                 w[G2] = w[S2] = w_common
                 d_off = q[G2] - q[S2]
-            elif phase == LOCKED:
-                x, v = (x + v * h, v) if x + v * h < sl.engaged_position_m else (sl.engaged_position_m, 0.0)
-            sum_cone += t_cone
-            sum_chamfer += t_chamfer
-            sum_sync += t_sync
-            sum_axial += f_axial
+            f_applied = f_act if phase != NEUTRAL else 0.0
+            acc[0] += t_cone
+            acc[1] += t_chamfer
+            acc[2] += t_sync
+            acc[3] += f_axial
+            acc[4] += f_applied
+            acc[5] += f_contact
+            acc[6] += t_dog
+            acc[7] = max(acc[7], f_applied)
+            acc[8] = max(acc[8], f_contact)
+            acc[9] = max(acc[9], abs(t_dog))
+            acc[10] = max(acc[10], abs(t_sync - t_dog))
         new_state = PlantState(state.time_s + dt, q, w, x, v, phase, stuck, locked, s, rel_ref,
                                hub_off, d_off)
-        return new_state, self._outputs(new_state, sum_cone / n_sub, sum_chamfer / n_sub,
-                                        sum_sync / n_sub + impulse_nm, sum_axial / n_sub, t_v,
-                                        abs(impulse_nm))
+        means = [a / n_sub for a in acc[:7]]
+        return new_state, self._outputs(new_state, *means[:4], t_v, abs(impulse_nm),
+                                        extra=(means[4], acc[7], means[5], acc[8], means[6],
+                                               acc[9], acc[10]))
 
     def _hub_surface_m(self, delta: float) -> float:
         """Sleeve position when its tooth tip touches the hub chamfer at relative angle delta."""
         return self.sp.sleeve.hub_contact_position_m \
             + (self.half_pitch - abs(delta)) * self.travel_per_rad
 
-    def _outputs(self, st: PlantState, t_cone, t_chamfer, t_sync, f_axial, t_v, impulse):
+    def _outputs(self, st: PlantState, t_cone, t_chamfer, t_sync, f_axial, t_v, impulse,
+                 extra=(0.0,) * 7):
         if st.locked:
             q, w, names = st.angle_rad[self.keep], st.speed_rad_s[self.keep], self.names_closed
         else:     # shared with the state: neither is ever modified after a step returns
@@ -360,4 +445,5 @@ class Plant:
             cone_stuck=st.cone_stuck, locked=st.locked,
             engine_speed_rad_s=float(st.speed_rad_s[pt.ENGINE]),
             engine_crank_angle_rad=float(st.angle_rad[pt.ENGINE] % FOUR_PI),
-            vehicle_resistance_torque_nm=float(t_v), lockup_impulse_nm=float(impulse))
+            vehicle_resistance_torque_nm=float(t_v), lockup_impulse_nm=float(impulse),
+            **{name: float(value) for name, value in zip(EXTRA_OUTPUTS, extra)})

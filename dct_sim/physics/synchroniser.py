@@ -88,10 +88,28 @@ class SleeveParams:
 
 
 @dataclasses.dataclass(frozen=True)
+class ContactParams:
+    """Penalty contacts of the end of the engagement (docs/SYNCHRONISER.md, "Contacts"):
+    axial spring-dampers on the sleeve/ring and sleeve/gear chamfers, a torsional one on the
+    dog-tooth flanks (gear2 - sync2) once the sleeve is in the dog gaps."""
+    ring_stiffness_n_m: float = spec("N/m", positive=True, doc="sleeve-ring chamfers + ring seat on the cone, axial")
+    ring_damping_n_s_m: float = spec("N s/m", nonnegative=True)
+    hub_stiffness_n_m: float = spec("N/m", positive=True, doc="sleeve-gear (hub) chamfers, axial")
+    hub_damping_n_s_m: float = spec("N s/m", nonnegative=True)
+    dog_stiffness_nm_rad: float = spec("N m/rad", positive=True, doc="dog-tooth flanks, torsional")
+    dog_damping_nm_s_rad: float = spec("N m s/rad", nonnegative=True)
+    seal_coulomb_regularisation_m_s: float = spec("m/s", positive=True,
+                                                  doc="seal Coulomb drag ramps linearly below this speed")
+    settled_speed_m_s: float = spec("m/s", positive=True,
+                                    doc="sleeve speed below which a blocking step may be taken whole")
+
+
+@dataclasses.dataclass(frozen=True)
 class SynchroniserParams:
     cone: ConeParams = spec()
     chamfer: ChamferParams = spec()
     sleeve: SleeveParams = spec()
+    contact: ContactParams = spec()
 
     def validate(self):
         s, c = self.sleeve, self.chamfer
@@ -188,3 +206,17 @@ def squeeze_film_n(sleeve: SleeveParams, velocity_m_s: float) -> float:
 def ring_slide_friction_n(sleeve: SleeveParams, chamfer: ChamferParams, ring_torque_nm: float) -> float:
     """Friction as the sleeve slides over the ring, f_R * T / R_I (eq. 7, magnitude)."""
     return sleeve.ring_slide_friction * abs(ring_torque_nm) / chamfer.pitch_radius_m
+
+
+def seal_drag_regularised_n(sleeve: SleeveParams, velocity_m_s: float, v_reg_m_s: float) -> float:
+    """Seal drag F_L (signed) with the Coulomb part ramped linearly below ``v_reg_m_s``, so a
+    sleeve held in contact (velocity oscillating about zero) sees no force chatter."""
+    c = sleeve.seal_drag_coulomb_n * max(-1.0, min(1.0, velocity_m_s / v_reg_m_s))
+    return c + sleeve.seal_drag_viscous_n_s_m * velocity_m_s
+
+
+def penalty_force_n(stiffness: float, damping: float, penetration: float, rate: float) -> float:
+    """Compressive spring-damper contact force (>= 0): zero when apart, never pulling."""
+    if penetration <= 0.0:
+        return 0.0
+    return max(stiffness * penetration + damping * rate, 0.0)
