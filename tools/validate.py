@@ -21,38 +21,53 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from dct_sim.analysis import eigen  # noqa: E402
+from dct_sim.analysis.checks import damping_matches, validation_checks  # noqa: E402
 from dct_sim.config import load_config  # noqa: E402
 from dct_sim.cosim import EVENT_KEYS, events, simulate  # noqa: E402
 from dct_sim.physics import plant as pl  # noqa: E402
 from dct_sim.physics import powertrain as pt  # noqa: E402
+from dct_sim.physics import synchroniser as sy  # noqa: E402
 
-PAPER_RING_RELEASE_S = 0.140
-PAPER_INDEXING_HZ = 1788.0
+PEAK_KEYS = (("peak_sync_torque_nm", "sync torque (Nm)"),
+             ("peak_indexing_torque_nm", "indexing torque (Nm)"),
+             ("peak_engagement_torque_nm", "engagement torque (Nm)"),
+             ("peak_ring_contact_force_n", "ring contact force (N)"),
+             ("peak_hub_contact_force_n", "gear-chamfer contact force (N)"),
+             ("peak_piston_force_n", "piston force (N)"))
 
 
 def fmt_ms(t):
     return "never" if t is None else f"{t * 1e3:.2f}"
 
 
-def eigen_section(cfg, out):
-    out.write("## 1. Damped natural frequencies (Table 2)\n\n")
-    out.write("Command: `.venv/bin/dct-sim eigen` (the same numbers; `--json` for machines).\n\n")
+def eigen_section(cfg, out, m):
+    out.write("## 1. Damped natural frequencies and damping ratios (Table 2)\n\n")
+    out.write("Command: `.venv/bin/dct-sim eigen` (the same numbers; `--json` for machines). "
+              "A damping ratio matches when it is within 30 % of the paper's or rounds to the "
+              "paper's figure.\n\n")
     for state, locked in (("open", False), ("closed", True)):
         res = eigen.damped_modes(pt.build_matrices(cfg.powertrain, locked=locked))
         paper = eigen.PAPER_TABLE2[state]
         out.write(f"**{state}** ({'4th gear synchronised' if locked else '4th gear freewheeling'}): "
                   f"{res['rigid_body_modes']} rigid-body mode(s).\n\n")
-        out.write("| mode | ours (Hz) | paper (Hz) | error | ours zeta (%) | paper zeta (%) |\n|---|---|---|---|---|---|\n")
-        errors = []
+        out.write("| mode | ours (Hz) | paper (Hz) | error | ours zeta (%) | paper zeta (%) | zeta error | zeta matches |\n"
+                  "|---|---|---|---|---|---|---|---|\n")
+        errors, z_ok = [], 0
         for i, (mode, ref) in enumerate(zip(res["modes"], paper)):
             f_paper, z_paper = ref
             err = (mode["freq_hz"] - f_paper) / f_paper
             errors.append(abs(err))
+            z = mode["damping_ratio"]
+            ok = damping_matches(z, z_paper)
+            z_ok += ok
             out.write(f"| {i + 3} | {mode['freq_hz']:.1f} | {f_paper:g} | {err * 100:+.1f} % | "
-                      f"{mode['damping_ratio'] * 100:.3f} | {z_paper:g} |\n")
+                      f"{z * 100:.3f} | {z_paper:g} | {(z * 100 - z_paper) / z_paper * 100:+.0f} % | "
+                      f"{'yes' if ok else 'no'} |\n")
         within = sum(e <= 0.10 for e in errors)
+        m[f"{state}_freq_within"], m[f"{state}_freq_median"] = within, float(np.median(errors))
+        m[f"{state}_damping_within"] = z_ok
         out.write(f"\n{within} of {len(errors)} modes within 10 %, median error "
-                  f"{np.median(errors) * 100:.2f} % (target: at least 11, median at most 3 %).\n\n")
+                  f"{np.median(errors) * 100:.2f} %; {z_ok} of {len(errors)} damping ratios match.\n\n")
 
 
 def run_pair(cfg):
@@ -70,8 +85,50 @@ def dominant_frequency_hz(t, x, fmin=200.0):
     return float(freq[band][np.argmax(spec[band])]), 1.0 / (t[-1] - t[0])
 
 
+def timeline_measurements(cfg, results, m):
+    """The numbers the timeline checks read (dct_sim.analysis.checks), from the two runs."""
+    sl, ch, cone = cfg.synchroniser.sleeve, cfg.synchroniser.chamfer, cfg.synchroniser.cone
+    hy = cfg.hydraulics
+    run = results["mean"]
+    s, x = run.series, run.extra
+    e = events(s)
+    m["macro_step_s"] = run.macro_step_s
+    m["solenoid_on_s"] = e["solenoid_on_s"]
+    m["initial_displacement_s"] = e["ring_contact_s"] - e["solenoid_on_s"]
+    blocking = (s["phase"] == pl.BLOCKING) & (s["time_s"] > e["ring_contact_s"] + 0.01)
+    m["blocking_sleeve_travel_m"] = float(np.ptp(s["sleeve_position_m"][blocking]))
+    m["ring_chamfer_depth_m"] = ch.ring_chamfer_depth_m
+    i_sync = int(np.flatnonzero(s["time_s"] >= e["sync_complete_s"])[0])
+    m["cone_before_nm"] = float(np.mean(s["cone_torque_nm"][i_sync - 20:i_sync - 5]))
+    m["chamfer_before_nm"] = float(np.mean(s["chamfer_torque_nm"][i_sync - 20:i_sync - 5]))
+    # rows k+1.. hold steps that started in unblocking
+    i_unb = int(np.flatnonzero(s["phase"] == pl.UNBLOCKING)[0])
+    rows = np.arange(i_unb + 1, i_unb + 11)
+    rows = rows[s["phase"][rows - 1] == pl.UNBLOCKING]
+    sign = 1.0 if s["slip_speed_rad_s"][np.flatnonzero(s["phase"] == pl.BLOCKING)[0]] >= 0 else -1.0
+    eq5 = [-sign * min(sy.chamfer_torque_nm(ch, f, v >= 0), sy.cone_friction_torque_nm(cone, f, static=True))
+           for f, v in zip(x["contact_force_n"][rows], s["sleeve_velocity_m_s"][rows])]
+    m["unblock_torque_nm"] = float(np.mean(s["sync_torque_nm"][rows]))
+    m["unblock_eq5_torque_nm"] = float(np.mean(eq5))
+    m["ring_release_s"] = e["ring_release_s"]
+    flank = np.flatnonzero(x["engagement_torque_peak_nm"] > 0)
+    i0 = int(np.flatnonzero(s["phase"] == pl.INDEXING)[0])
+    i1 = int(flank[0]) if flank.size else len(s)
+    t = s["time_s"][i0:i1]
+    gear = s[f"speed_{pt.DOF_NAMES_OPEN[pt.GEAR2]}_rad_s"][i0:i1]
+    m["indexing_freq_hz"], m["indexing_resolution_hz"] = dominant_frequency_hz(t, gear, fmin=300.0)
+    m["indexing_window_s"] = float(t[-1] - t[0])
+    m["stick_slip_mean"] = results["mean"].summary()["stick_slip_episodes"]
+    m["stick_slip_harmonic"] = results["harmonic"].summary()["stick_slip_episodes"]
+    f_max = math.pi * hy.piston_diameter_m ** 2 / 4 * (hy.supply_pressure_pa - hy.exhaust_pressure_pa)
+    excess = -math.inf
+    for r in results.values():
+        bound = np.maximum(f_max, r.series["piston_force_n"][:-1])
+        excess = max(excess, float(np.max(r.extra["piston_force_applied_peak_n"][1:] - bound)))
+    m["piston_force_excess_n"] = excess
+
+
 def timeline_section(cfg, results, out):
-    sl = cfg.synchroniser.sleeve
     out.write("## 2. Engagement timeline (Figs. 6-11)\n\n")
     out.write("Command: `.venv/bin/dct-sim reference --engine mean --out out/mean` (and `--engine harmonic`); "
               f"macro step {cfg.scenario.macro_step_s:g} s, plant sub-step {cfg.scenario.plant_max_sub_step_s:g} s.\n\n")
@@ -82,55 +139,31 @@ def timeline_section(cfg, results, out):
         out.write(f"| {key} | " + " | ".join(fmt_ms(ev[n][key]) for n in results) +
                   f" | {paper.get(key, '-')} |\n")
     out.write("\n")
-    m = results["mean"].series
-    e = ev["mean"]
-    checks = []
-    initial = e["ring_contact_s"] - e["solenoid_on_s"]
-    checks.append(("actuation at 50 ms (solenoid delay)", f"{e['solenoid_on_s'] * 1e3:.1f} ms",
-                   abs(e["solenoid_on_s"] - 0.05) < 1e-9))
-    checks.append(("initial displacement (actuation to ring contact) under 5 ms", f"{initial * 1e3:.2f} ms",
-                   initial < 5e-3))
-    blocking = m["phase"] == pl.BLOCKING
-    drift = float(np.max(np.abs(m["sleeve_position_m"][blocking] - sl.ring_contact_position_m)))
-    checks.append(("sleeve held during speed synchronisation (max movement while blocking)",
-                   f"{drift * 1e6:.3f} um", drift < 1e-6))
-    i_sync = int(np.flatnonzero(m["time_s"] >= e["sync_complete_s"])[0])
-    cone_before = float(np.mean(m["cone_torque_nm"][i_sync - 20:i_sync - 5]))
-    chamfer_before = float(np.mean(m["chamfer_torque_nm"][i_sync - 20:i_sync - 5]))
-    i_unblock = int(np.flatnonzero(m["phase"] == pl.UNBLOCKING)[0])
-    after = float(np.mean(m["sync_torque_nm"][i_unblock + 1:i_unblock + 11]))
-    checks.append(("torque balance at the end of synchronisation: while slipping the cone torque exceeds the "
-                   "blocking-chamfer torque (ring held); at zero slip the chamfer torque wins and the gear "
-                   "torque changes from the cone to the chamfer law (see note 1)",
-                   f"cone {cone_before:+.2f} Nm vs chamfer {chamfer_before:+.2f} Nm, then {after:+.2f} Nm",
-                   abs(cone_before) > abs(chamfer_before) and abs(after - chamfer_before) < 0.2 * abs(chamfer_before)))
-    rel = e["ring_release_s"]
-    checks.append(("ring released near 140 ms", f"{rel * 1e3:.1f} ms ({(rel - PAPER_RING_RELEASE_S) / PAPER_RING_RELEASE_S * 100:+.1f} %)",
-                   abs(rel - PAPER_RING_RELEASE_S) < 0.015))
-    idx = m["phase"] == pl.INDEXING
-    if np.count_nonzero(idx) > 8:
-        t = m["time_s"][idx]
-        gear = m[f"speed_{pt.DOF_NAMES_OPEN[pt.GEAR2]}_rad_s"][idx]
-        f_dom, res = dominant_frequency_hz(t, gear, fmin=300.0)
-        checks.append(("indexing oscillation at the open-state local mode of the freewheeling "
-                       "components (paper: 1788 Hz): dominant line above 300 Hz of the gear2 speed "
-                       "in the indexing window",
-                       f"{f_dom:.0f} Hz (ptp {np.ptp(gear):.2f} rad/s; {len(t)} samples, "
-                       f"resolution {res:.0f} Hz)",
-                       abs(f_dom - PAPER_INDEXING_HZ) <= max(res, 0.1 * PAPER_INDEXING_HZ)))
-    summ = results["mean"].summary()
-    checks.append(("lockup torque impulse (paper: over 300 Nm, step dependent)",
-                   f"{summ['lockup_impulse_nm']:.0f} Nm at a {results['mean'].macro_step_s:g} s step", True))
-    out.write("| check | ours | holds |\n|---|---|---|\n")
-    for what, value, ok in checks:
-        out.write(f"| {what} | {value} | {'yes' if ok else 'NO'} |\n")
-    out.write("\nNote 1: the paper reports that the torque *changes direction* here. In this model the "
-              "torque on the gear keeps its sign: the ring is massless and sits between cone and chamfers, "
-              "and the chamfers turn ring and gear back in the same sense the cone had been braking the "
-              "gear; what reverses is the torque balance on the ring (cone minus chamfer torque goes "
-              "from positive, ring pressed on its index lug, to negative, ring turned back). The "
-              "sign of the torque on the gear does reverse after the ring is released, when the "
-              "overshoot in slip speed reverses the cone drag (Fig. 7's slip introduced before indexing).\n\n")
+    sums = {n: r.summary() for n, r in results.items()}
+    out.write("Peaks (maxima over the plant sub-steps; `dct_sim.cosim.summarise`):\n\n")
+    out.write("| peak | " + " | ".join(results) + " | paper |\n|---|" + "---|" * (len(results) + 1) + "\n")
+    paper_peak = {"peak_engagement_torque_nm": "over 300 (numerical, step dependent)",
+                  "peak_piston_force_n": "-"}
+    for key, label in PEAK_KEYS:
+        out.write(f"| {label} | " + " | ".join(f"{sums[n][key]:.1f}" for n in results) +
+                  f" | {paper_peak.get(key, '-')} |\n")
+    out.write("| lockup_impulse_nm (gear2 momentum jump at the merge / macro step: not a torque) | " +
+              " | ".join(f"{sums[n]['lockup_impulse_nm']:.2f}" for n in results) + " | - |\n\n")
+
+
+def checks_section(m, out):
+    out.write("## Checks\n\n")
+    out.write("Each check compares a computed number with the tolerance beside it "
+              "(`dct_sim/analysis/checks.py`; test/test_validation_checks.py shows each one fails "
+              "when its input is perturbed). The convergence checks compare the default steps with "
+              "every step halved (section 4).\n\n")
+    out.write("| check | ours | criterion | holds |\n|---|---|---|---|\n")
+    checks = validation_checks(m)
+    for c in checks:
+        out.write(f"| {c.name} | {c.shown} | {c.criterion} | {'yes' if c.passed else 'NO'} |\n")
+    n_ok = sum(c.passed for c in checks)
+    out.write(f"\n{n_ok} of {len(checks)} checks hold.\n\n")
+    return checks
 
 
 def engines_section(results, out):
@@ -139,7 +172,7 @@ def engines_section(results, out):
     sums = {n: r.summary() for n, r in results.items()}
     for key, label in (("stick_slip_episodes", "stick-slip episodes (cone breakaways at the ring)"),
                        ("peak_sync_torque_nm", "peak synchroniser torque (Nm)"),
-                       ("lockup_impulse_nm", "lockup impulse (Nm)")):
+                       ("peak_engagement_torque_nm", "peak engagement (dog-flank) torque (Nm)")):
         out.write(f"| {label} | {sums['mean'][key]:.4g} | {sums['harmonic'][key]:.4g} |\n")
     ripple = []
     for n in ("mean", "harmonic"):
@@ -153,33 +186,51 @@ def engines_section(results, out):
     out.write("\n")
 
 
-def crank_phase_section(cfg, out, n=12):
+def crank_phase_section(cfg, out, n=24):
     out.write("### Crank phase at t = 0\n\n")
     out.write("The paper does not give the crank phase at the start of the run, and with the harmonic "
               "engine the outcome at the end of synchronisation depends on it: the cone sticks "
               "when a dip of the slip-speed ripple (second engine order, ~58 Hz) reaches zero, and "
               "whether it then breaks away or the chamfers turn the ring back depends on the sleeve's "
-              "acceleration at that instant. The sweep covers one firing interval (pi rad of crank):\n\n")
-    out.write("| crank phase at t=0 (deg) | first stick (ms) | ring release (ms) | stick to release (ms) | "
-              "stick-slip episodes | lockup (ms) |\n|---|---|---|---|---|---|\n")
+              "acceleration at that instant. The sweep covers one firing interval (pi rad of crank) "
+              f"in {n} phases, harmonic engine (`simulate(cfg.replace_scenario(initial_crank_angle_rad=phi), "
+              "'harmonic')` for each phi; `crank_phase_section` in tools/validate.py):\n\n")
+    out.write("| crank phase at t=0 (deg) | first stick (ms) | ring release (ms) | stick-slip episodes | "
+              "lockup (ms) | engagement torque (Nm) | sync torque (Nm) | gear-chamfer force (N) |\n"
+              "|---|---|---|---|---|---|---|---|\n")
     base = simulate(cfg, "mean").summary()
-    e = base["events"]
-    out.write(f"| mean engine (any) | {fmt_ms(e['sync_complete_s'])} | {fmt_ms(e['ring_release_s'])} | "
-              f"{(e['ring_release_s'] - e['sync_complete_s']) * 1e3:.1f} | {base['stick_slip_episodes']} | "
-              f"{fmt_ms(e['lockup_s'])} |\n")
-    with_ss = 0
+
+    def row(label, summ):
+        e = summ["events"]
+        return (f"| {label} | {fmt_ms(e['sync_complete_s'])} | {fmt_ms(e['ring_release_s'])} | "
+                f"{summ['stick_slip_episodes']} | {fmt_ms(e['lockup_s'])} | "
+                f"{summ['peak_engagement_torque_nm']:.0f} | {summ['peak_sync_torque_nm']:.1f} | "
+                f"{summ['peak_hub_contact_force_n']:.0f} |\n")
+    out.write(row("mean engine (any)", base))
+    sums = []
     for k in range(n):
         phase = k * math.pi / n
         summ = simulate(cfg.replace_scenario(initial_crank_angle_rad=phase), "harmonic").summary()
-        e = summ["events"]
-        with_ss += summ["stick_slip_episodes"] > 0
-        out.write(f"| {math.degrees(phase):.0f} | {fmt_ms(e['sync_complete_s'])} | {fmt_ms(e['ring_release_s'])} | "
-                  f"{(e['ring_release_s'] - e['sync_complete_s']) * 1e3:.1f} | {summ['stick_slip_episodes']} | "
-                  f"{fmt_ms(e['lockup_s'])} |\n")
-    out.write(f"\nStick-slip before unblocking appears in {with_ss} of {n} phases with the harmonic "
-              f"engine and never with the mean engine. The shipped scenario uses "
-              f"{math.degrees(cfg.scenario.initial_crank_angle_rad):.0f} deg, one of the phases that show "
-              "the paper's Fig. 11; in the others the ripple can also speed the unblocking up.\n\n")
+        sums.append(summ)
+        out.write(row(f"{math.degrees(phase):.1f}", summ))
+    with_ss = sum(sm["stick_slip_episodes"] > 0 for sm in sums)
+
+    def spread(values):
+        v = np.asarray([x for x in values if x is not None], float)
+        return f"{v.min():.4g} .. {v.max():.4g} (mean {v.mean():.4g}, std {v.std():.2g})"
+    out.write(f"\nStatistics over the {n} phases (harmonic engine):\n\n")
+    out.write(f"- share of phases with stick-slip before unblocking: {with_ss} of {n} "
+              f"({with_ss / n * 100:.0f} %); mean engine: {base['stick_slip_episodes']} episode(s)\n")
+    out.write("- ring release (ms): " + spread([sm["events"]["ring_release_s"] * 1e3 for sm in sums]) + "\n")
+    out.write("- lockup, sleeve into the dog gaps (ms): " +
+              spread([sm["events"]["lockup_s"] * 1e3 for sm in sums if sm["events"]["lockup_s"]]) + "\n")
+    out.write("- peak engagement torque (Nm): " + spread([sm["peak_engagement_torque_nm"] for sm in sums]) +
+              f"; mean engine {base['peak_engagement_torque_nm']:.0f} Nm\n")
+    out.write("- peak synchroniser torque (Nm): " + spread([sm["peak_sync_torque_nm"] for sm in sums]) + "\n")
+    out.write("- peak gear-chamfer contact force, second bump (N): " +
+              spread([sm["peak_hub_contact_force_n"] for sm in sums]) + "\n\n")
+    out.write(f"The shipped scenario uses {math.degrees(cfg.scenario.initial_crank_angle_rad):.0f} deg "
+              "(a phase chosen to show the paper's Fig. 11: a tuned, not a predicted, value).\n\n")
 
 
 def with_steps(cfg, macro, sub, hyd):
@@ -187,17 +238,22 @@ def with_steps(cfg, macro, sub, hyd):
     return dataclasses.replace(cfg, hydraulics=dataclasses.replace(cfg.hydraulics, sub_step_s=hyd))
 
 
-def convergence_section(cfg, out):
+def convergence_section(cfg, out, m):
     out.write("## 4. Time-step convergence\n\n")
     out.write("Every step halved together (macro step, plant sub-step, hydraulic sub-step); change of each "
-              "event time relative to the finer run. Target: below 1 % at the default steps.\n\n")
+              "event time and each peak relative to the next finer run. Targets: events < 0.5 % of "
+              "their time, peaks < 5 % (synchroniser torque < 2 %) from the default to the halved steps.\n\n")
     base = (cfg.scenario.macro_step_s, cfg.scenario.plant_max_sub_step_s, cfg.hydraulics.sub_step_s)
     levels = [tuple(v * f for v in base) for f in (2.0, 1.0, 0.5, 0.25)]
     keys = [k for k in EVENT_KEYS if k != "solenoid_on_s"]
+    worst = {"event_change": 0.0, "sync_peak_change": 0.0, "ring_force_peak_change": 0.0,
+             "hub_force_peak_change": 0.0, "piston_peak_change": 0.0, "engagement_peak_change": 0.0}
+    peak_of = {"sync_peak_change": "peak_sync_torque_nm", "ring_force_peak_change": "peak_ring_contact_force_n",
+               "hub_force_peak_change": "peak_hub_contact_force_n", "piston_peak_change": "peak_piston_force_n",
+               "engagement_peak_change": "peak_engagement_torque_nm"}
     for engine in ("mean", "harmonic"):
-        ev = []
-        for lv in levels:
-            ev.append(events(simulate(with_steps(cfg, *lv), engine).series))
+        sums = [simulate(with_steps(cfg, *lv), engine).summary() for lv in levels]
+        ev = [sm["events"] for sm in sums]
         out.write(f"**{engine} engine**\n\n| steps (macro / plant / hydraulic, s) | " +
                   " | ".join(keys) + " |\n|---|" + "---|" * len(keys) + "\n")
         for i, lv in enumerate(levels):
@@ -209,7 +265,28 @@ def convergence_section(cfg, out):
                 else:
                     cells.append(fmt_ms(t))
             out.write(f"| {lv[0]:.3g} / {lv[1]:.3g} / {lv[2]:.3g} | " + " | ".join(cells) + " |\n")
-        out.write("\n(ms; in brackets the change against the next finer row.)\n\n")
+        out.write("\n| steps | " + " | ".join(label for _k, label in PEAK_KEYS) + " |\n|---|" +
+                  "---|" * len(PEAK_KEYS) + "\n")
+        for i, lv in enumerate(levels):
+            cells = []
+            for k, _label in PEAK_KEYS:
+                v = sums[i][k]
+                if i + 1 < len(levels) and sums[i + 1][k]:
+                    cells.append(f"{v:.1f} ({(v - sums[i + 1][k]) / sums[i + 1][k] * 100:+.1f} %)")
+                else:
+                    cells.append(f"{v:.1f}")
+            out.write(f"| {lv[0]:.3g} / {lv[1]:.3g} / {lv[2]:.3g} | " + " | ".join(cells) + " |\n")
+        out.write("\n(events in ms; in brackets the change against the next finer row.)\n\n")
+        d, h = sums[1], sums[2]         # default and halved
+        for k in keys:
+            if d["events"][k] is None or h["events"][k] is None:
+                worst["event_change"] = math.inf
+            else:
+                worst["event_change"] = max(worst["event_change"],
+                                            abs(d["events"][k] - h["events"][k]) / h["events"][k])
+        for name, key in peak_of.items():
+            worst[name] = max(worst[name], abs(d[key] - h[key]) / abs(h[key]) if h[key] else math.inf)
+    m.update(worst)
 
 
 def coupling_section(cfg, out):
@@ -242,20 +319,30 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--stdout", action="store_true", help="print instead of writing docs/VALIDATION.md")
     ap.add_argument("--config", default=None, help="scenario file (default: the paper's)")
+    ap.add_argument("--check", action="store_true", help="exit 1 if a check does not hold")
     args = ap.parse_args(argv)
     cfg = load_config(args.config)
     out = io.StringIO()
     out.write("# Validation against the paper\n\n")
     out.write("Generated by `.venv/bin/python tools/validate.py`; rerun it after any change to `config/` or "
               "`dct_sim/physics/`. Paper: `../shared/reference/dct_synchroniser_paper.txt`.\n\n")
-    eigen_section(cfg, out)
+    m = {}
+    eigen_section(cfg, out, m)
     results = run_pair(cfg)
+    timeline_measurements(cfg, results, m)
     timeline_section(cfg, results, out)
     engines_section(results, out)
     crank_phase_section(cfg, out)
-    convergence_section(cfg, out)
+    convergence_section(cfg, out, m)
     coupling_section(cfg, out)
+    checks_out = io.StringIO()
+    checks = checks_section(m, checks_out)
     text = out.getvalue()
+    marker = "## 2. Engagement timeline"
+    text = text.replace(marker, checks_out.getvalue() + marker, 1)
+    if args.check and not all(c.passed for c in checks):
+        print("validate: " + "; ".join(c.name for c in checks if not c.passed) + ": NOT HOLDING",
+              file=sys.stderr)
     if args.stdout:
         print(text)
     else:
@@ -265,7 +352,8 @@ def main(argv=None):
         tail = old[old.index(marker):] if marker in old else ""
         path.write_text(text + tail)
         print(f"wrote {path}")
+    return 1 if args.check and not all(c.passed for c in checks) else 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())
