@@ -35,16 +35,18 @@ k_propshaft_nm_rad: 165000              # Table 1, K_SH: shaft1-2, 2-3, 3-4 and 
 k_axle_nm_rad: 165000                   # Table 1, K_AX per axle; the two axles act in parallel (2 K_AX)
 k_tyre_nm_rad: 20000                    # Table 1, K_T per tyre; the two tyres act in parallel (2 K_T)
 #
-# Damping (N m s/rad): every damper is relative (none to ground: the rigid-body modes stay free)
-c_flywheel_nm_s_rad: 2.0                # Table 1, C_F: in parallel with K_DM (gives 0.06 % on the 99 Hz mode as in Table 2; across K_e it would give 0.5 %)
+# Damping (N m s/rad): every damper is relative (none to ground: the rigid-body modes stay free).
+# Sized by tools/fit_damping.py against Table 2's damping ratios (all of them are therefore fitted, not
+# predicted); C_WC is kept as Table 1 prints it. Table 1's own values are given beside each.
+c_flywheel_nm_s_rad: 2.2                # fitted by tools/fit_damping.py to Table 2's damping column (Table 1: 2.0); in parallel with K_DM (across K_e it would damp the 99 Hz mode 8x too much)
 c_wet_clutch_drag_nm_s_rad: 0.049       # Table 1, C_WC: viscous drag of open clutch 2, drum - clutch2 (both states)
-c_gear1_nm_s_rad: 0.0044                # Table 1, C_G1: 3rd-gear mesh/bearing losses, in parallel with input shaft 1
-c_gear2_nm_s_rad: 0.0052                # Table 1, C_G2: 4th-gear mesh/bearing losses, in parallel with input shaft 2
-c_final_drive1_nm_s_rad: 0.01           # Table 1, C_FD1: final-drive mesh 1, in parallel with output shaft 1
-c_final_drive2_nm_s_rad: 0.023          # Table 1, C_FD2: final-drive mesh 2, in parallel with output shaft 2
-c_differential_nm_s_rad: 0.1            # Table 1, C_DIFF: differential losses, in parallel with the axles (one differential: not doubled)
-c_propshaft_nm_s_rad: 0.25              # Table 1, C_SH: in parallel with each of the five propshaft springs (K_FD3 and 4 x K_SH)
-c_tyre_nm_s_rad: 4.0                    # Table 1, C_T per tyre; 2 C_T in parallel with 2 K_T (gives the 1.2 % of the 34 Hz hub mode)
+c_gear1_nm_s_rad: 0.00083               # fitted by tools/fit_damping.py (Table 1: 0.0044); 3rd-gear mesh/bearing losses, in parallel with input shaft 1
+c_gear2_nm_s_rad: 0.0093                # fitted by tools/fit_damping.py (Table 1: 0.0052); 4th-gear mesh/bearing losses, in parallel with input shaft 2 (sets the 1788 Hz mode's 0.02 %)
+c_final_drive1_nm_s_rad: 0.019          # fitted by tools/fit_damping.py (Table 1: 0.01); final-drive mesh 1, in parallel with output shaft 1
+c_final_drive2_nm_s_rad: 0.0013         # fitted by tools/fit_damping.py (Table 1: 0.023, which gives the 1965/1926 Hz modes twice Table 2's 0.01 %); final-drive mesh 2, in parallel with output shaft 2
+c_differential_nm_s_rad: 0.13           # fitted by tools/fit_damping.py (Table 1: 0.1); differential losses, in parallel with the axles (one differential: not doubled)
+c_propshaft_nm_s_rad: 0.29              # fitted by tools/fit_damping.py (Table 1: 0.25); in parallel with each of the five propshaft springs (K_FD3 and 4 x K_SH)
+c_tyre_nm_s_rad: 4.6                    # fitted by tools/fit_damping.py (Table 1: 4.0); per tyre, 2 C_T in parallel with 2 K_T (the 34 Hz hub mode)
 #
 # Ratios (1): not in the paper; fitted by tools/fit_powertrain.py within typical DCT ranges
 ratio_gear3: 1.5                        # r3 = input/output shaft 1 speed; fitted (range 1.2-1.5; DCT 3rd gears are 1.3-1.6)

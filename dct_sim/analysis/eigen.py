@@ -38,6 +38,7 @@ PAPER_RIGID_BODY_MODES = {"open": 2, "closed": 1}
 TARGET_TOLERANCE = 0.10     # a mode "matches" within 10 % of Table 2
 TARGET_WITHIN = 11          # ... at least 11 of the 13 in each state
 TARGET_MEDIAN = 0.03        # ... and the median relative error at most 3 %
+TARGET_DAMPING_WITHIN = 9   # damping ratio within 30 % or Table 2's rounding for >= 9 of 13 (reported)
 STATES = (("open", False), ("closed", True))
 
 
@@ -86,7 +87,12 @@ def compare(result: dict, state: str) -> dict:
     median = float(np.median(a)) if a.size else float("inf")
     ok = (len(ours) == len(paper) and within >= TARGET_WITHIN and median <= TARGET_MEDIAN
           and result["rigid_body_modes"] == PAPER_RIGID_BODY_MODES[state])
-    return {"errors": errors, "within": within, "median": median, "passed": bool(ok)}
+    from dct_sim.analysis.checks import damping_matches
+    zs = [d["damping_ratio"] for d in result["modes"]]
+    damping_errors = [(z * 100 - zp) / zp for z, (_fp, zp) in zip(zs, paper)]
+    damping_ok = [damping_matches(z, zp) for z, (_fp, zp) in zip(zs, paper)]
+    return {"errors": errors, "within": within, "median": median, "passed": bool(ok),
+            "damping_errors": damping_errors, "damping_ok": damping_ok}
 
 
 def analyse(params: PowertrainParams) -> dict:
@@ -180,15 +186,18 @@ def format_report(results: dict, source: str = "") -> str:
         lines.append(f"  rigid-body modes: {r['rigid_body_modes']} "
                      f"(paper {PAPER_RIGID_BODY_MODES[state]}); their eigenvalues [1/s]: {rb}")
         lines.append(f"  {'mode':>4}  {'ours f (Hz)':>11}  {'paper f':>7}  {'error %':>8}  "
-                     f"{'ours zeta %':>11}  {'paper zeta %':>12}")
-        for k, (d, (fp, zp), e) in enumerate(zip(r["modes"], PAPER_TABLE2[state], cmp["errors"])):
-            flag = "" if abs(e) <= TARGET_TOLERANCE else "  *"
+                     f"{'ours zeta %':>11}  {'paper zeta %':>12}  {'zeta error %':>12}")
+        for k, (d, (fp, zp), e, ez, zok) in enumerate(zip(r["modes"], PAPER_TABLE2[state], cmp["errors"],
+                                                          cmp["damping_errors"], cmp["damping_ok"])):
+            flag = ("" if abs(e) <= TARGET_TOLERANCE else "  *") + ("" if zok else "  z")
             lines.append(f"  {k + 3:>4}  {d['freq_hz']:11.1f}  {fp:7g}  {e * 100:+8.1f}  "
-                         f"{d['damping_ratio'] * 100:11.3f}  {zp:12g}{flag}")
+                         f"{d['damping_ratio'] * 100:11.3f}  {zp:12g}  {ez * 100:+12.0f}{flag}")
         lines.append(f"  {cmp['within']} of {len(cmp['errors'])} within "
                      f"{TARGET_TOLERANCE * 100:.0f} % (target >= {TARGET_WITHIN}), median error "
                      f"{cmp['median'] * 100:.2f} % (target <= {TARGET_MEDIAN * 100:.0f} %): "
                      f"{'PASS' if cmp['passed'] else 'FAIL'}")
+        lines.append(f"  damping: {sum(cmp['damping_ok'])} of {len(cmp['damping_ok'])} within 30 % or "
+                     f"Table 2's rounding (target >= {TARGET_DAMPING_WITHIN}; z = no)")
     lines.append("")
     lines.append(f"Table 2 target: {'PASS' if all_ok else 'FAIL'} (* = outside "
                  f"{TARGET_TOLERANCE * 100:.0f} %)")

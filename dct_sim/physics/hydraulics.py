@@ -106,11 +106,15 @@ class Actuator:
         p_exh = self.p.exhaust_pressure_pa
         p = p_old
         p_prev_floor = False
+        ko, kl, pt2 = self._orifice_k, self._leak_k, self._pt2
         for _ in range(30):
-            q_in, dq_in = self._flow(self._orifice_k, p_src - p)
-            q_lk, dq_lk = self._flow(self._leak_k, p - p_exh)
-            res = p - p_old - g * (q_in - q_lk - dvdt)
-            jac = 1.0 + g * (dq_in + dq_lk)
+            # the two regularised orifice flows and their derivatives (self._flow, inlined)
+            d_in, d_lk = p_src - p, p - p_exh
+            s_in, s_lk = d_in * d_in + pt2, d_lk * d_lk + pt2
+            r_in, r_lk = s_in ** -0.25, s_lk ** -0.25
+            res = p - p_old - g * (ko * d_in * r_in - kl * d_lk * r_lk - dvdt)
+            jac = 1.0 + g * (ko * (0.5 * d_in * d_in + pt2) * r_in / s_in
+                             + kl * (0.5 * d_lk * d_lk + pt2) * r_lk / s_lk)
             dp = res / jac
             p -= dp
             if p < 0.0:              # no pressure below zero: cavitation floor

@@ -10,6 +10,7 @@ import math
 from dct_sim.physics.plant import PHASE_NAMES
 
 _isfinite = math.isfinite
+_ndarray = __import__("numpy").ndarray
 
 _FIELDS: dict[type, tuple[str, ...]] = {}
 
@@ -33,9 +34,13 @@ def nonfinite_fields(record) -> list[str]:
     if isinstance(record, tuple):     # NamedTuple fast path: all floats finite, arrays finite
         total = 0.0
         for v in record:
-            if type(v) is float:
+            t = type(v)
+            if t is float:
                 total += v
-            elif hasattr(v, "dtype") and v.dtype.kind == "f":
+            elif t is _ndarray and v.dtype.kind == "f":
+                total += float(v.sum())
+            elif t is not bool and t is not int and t is not str and t is not tuple and \
+                    hasattr(v, "dtype") and v.dtype.kind == "f":
                 total += float(v.sum())
         if _isfinite(total):
             return []

@@ -135,6 +135,7 @@ class Plant:
         self.Jr, self.Cr, self.Kr = T.T @ self.J @ T, T.T @ self.C @ T, T.T @ self.K @ T
         self.kd_r = T.T @ self.K[:, G2]            # reduced load of a unit gear2 offset
         self.jg2, self.js2 = self.J[G2, G2], self.J[S2, S2]
+        self._K_gs, self._C_gs = self.K[[G2, S2]].copy(), self.C[[G2, S2]].copy()
         self._disc: dict = {}
         cone, ch = self.sp.cone, self.sp.chamfer
         self.travel_per_rad = sy.chamfer_travel_per_rad_m(ch)
@@ -191,7 +192,7 @@ class Plant:
 
     def _sticking_torque(self, q, w, u) -> float:
         """Torque the cone must put on gear2 to keep it moving with sync2 (T_ST)."""
-        f = u - self.K[[G2, S2]] @ q - self.C[[G2, S2]] @ w
+        f = u - self._K_gs @ q - self._C_gs @ w
         acc = (f[0] + f[1]) / (self.jg2 + self.js2)
         return self.jg2 * acc - f[0]
 
@@ -240,11 +241,11 @@ class Plant:
 
     def _quiet(self, state: PlantState, inputs: PlantInputs) -> bool:
         """May the step be tried whole (then redone in sub-steps if the phase, stiction or
-        lockup changes, or a dog flank is reached)? Smooth phases only: no contact active."""
+        lockup changes, or a dog flank is reached)? Smooth phases only: no contact active. Not
+        the free fly to the hub: eq. 7's friction follows T_ST, which rings at 1.8 kHz after
+        unblocking; one value per macro step would alias it into the sleeve's flight."""
         if state.phase == LOCKED:         # merged, or in the dog free play off the flanks
             return not self._on_dog_flank(state)
-        if state.phase == FREE_FLY_HUB:   # no contact; reaching the gear chamfers changes phase
-            return True
         if state.phase == BLOCKING:       # sleeve settled on the ring chamfers
             return abs(state.sleeve_velocity_m_s) < self.sp.contact.settled_speed_m_s \
                 and state.sleeve_position_m > self.sp.sleeve.ring_contact_position_m
@@ -263,7 +264,10 @@ class Plant:
         sl, ch, cone, ct = self.sp.sleeve, self.sp.chamfer, self.sp.cone, self.sp.contact
         x_ring = sl.ring_contact_position_m
         gap = ch.hub_gap_half_width_rad
-        acc = [0.0] * 11                      # sums (means over the step) and peaks
+        a_cone = a_chamfer = a_sync = a_axial = a_applied = a_contact = a_dog = 0.0   # step sums
+        p_applied = p_contact = p_dog = p_sync = 0.0                                 # step maxima
+        f0, grad, v0 = inputs.piston_force_n, inputs.force_velocity_gradient_n_s_m, inputs.force_velocity_m_s
+        f_hi, f_lo = max(self.f_max_n, f0), min(-self.f_max_n, f0)      # see _force
         impulse_nm = 0.0
         u = np.zeros(q.shape[0])
         t_v = 0.0
@@ -276,7 +280,8 @@ class Plant:
             slip = w.item(G2) - w.item(S2)
             t_cone = t_chamfer = t_dog = f_contact = 0.0
             dog_contact, dog_sign = False, 0.0
-            f_act = self._force(inputs, v)
+            f_act = f0 + grad * (v - v0)                      # = self._force(inputs, v)
+            f_act = f_hi if f_act > f_hi else f_lo if f_act < f_lo else f_act
             # ---- synchroniser torque and sleeve motion for this sub-step -------------------
             if phase in (NEUTRAL, DETENT, FREE_FLY_RING):
                 t_cone = -self._viscous_coefficient(x) * slip
@@ -407,23 +412,28 @@ class Plant:
                 w[G2] = w[S2] = w_common
                 d_off = q[G2] - q[S2]
             f_applied = f_act if phase != NEUTRAL else 0.0
-            acc[0] += t_cone
-            acc[1] += t_chamfer
-            acc[2] += t_sync
-            acc[3] += f_axial
-            acc[4] += f_applied
-            acc[5] += f_contact
-            acc[6] += t_dog
-            acc[7] = max(acc[7], f_applied)
-            acc[8] = max(acc[8], f_contact)
-            acc[9] = max(acc[9], abs(t_dog))
-            acc[10] = max(acc[10], abs(t_sync - t_dog))
+            a_cone += t_cone
+            a_chamfer += t_chamfer
+            a_sync += t_sync
+            a_axial += f_axial
+            a_applied += f_applied
+            a_contact += f_contact
+            a_dog += t_dog
+            if f_applied > p_applied:
+                p_applied = f_applied
+            if f_contact > p_contact:
+                p_contact = f_contact
+            if abs(t_dog) > p_dog:
+                p_dog = abs(t_dog)
+            if abs(t_sync - t_dog) > p_sync:
+                p_sync = abs(t_sync - t_dog)
         new_state = PlantState(state.time_s + dt, q, w, x, v, phase, stuck, locked, s, rel_ref,
                                hub_off, d_off)
-        means = [a / n_sub for a in acc[:7]]
-        return new_state, self._outputs(new_state, *means[:4], t_v, abs(impulse_nm),
-                                        extra=(means[4], acc[7], means[5], acc[8], means[6],
-                                               acc[9], acc[10]))
+        k = 1.0 / n_sub
+        return new_state, self._outputs(new_state, a_cone * k, a_chamfer * k, a_sync * k, a_axial * k,
+                                        t_v, abs(impulse_nm),
+                                        extra=(a_applied * k, p_applied, a_contact * k, p_contact,
+                                               a_dog * k, p_dog, p_sync))
 
     def _hub_surface_m(self, delta: float) -> float:
         """Sleeve position when its tooth tip touches the hub chamfer at relative angle delta."""
@@ -436,14 +446,10 @@ class Plant:
             q, w, names = st.angle_rad[self.keep], st.speed_rad_s[self.keep], self.names_closed
         else:     # shared with the state: neither is ever modified after a step returns
             q, w, names = st.angle_rad, st.speed_rad_s, self.names_open
+        # positional, in PlantOutputs' field order (time_s ... lockup_impulse_nm, then EXTRA_OUTPUTS)
         return PlantOutputs(
-            time_s=st.time_s, dof_names=names, angle_rad=q, speed_rad_s=w,
-            sleeve_position_m=st.sleeve_position_m, sleeve_velocity_m_s=st.sleeve_velocity_m_s,
-            sleeve_force_n=float(f_axial), phase=st.phase, cone_torque_nm=float(t_cone),
-            chamfer_torque_nm=float(t_chamfer), sync_torque_nm=float(t_sync),
-            slip_speed_rad_s=float(st.speed_rad_s[G2] - st.speed_rad_s[S2]),
-            cone_stuck=st.cone_stuck, locked=st.locked,
-            engine_speed_rad_s=float(st.speed_rad_s[pt.ENGINE]),
-            engine_crank_angle_rad=float(st.angle_rad[pt.ENGINE] % FOUR_PI),
-            vehicle_resistance_torque_nm=float(t_v), lockup_impulse_nm=float(impulse),
-            **{name: float(value) for name, value in zip(EXTRA_OUTPUTS, extra)})
+            st.time_s, names, q, w, st.sleeve_position_m, st.sleeve_velocity_m_s, float(f_axial),
+            st.phase, float(t_cone), float(t_chamfer), float(t_sync),
+            float(st.speed_rad_s[G2] - st.speed_rad_s[S2]), st.cone_stuck, st.locked,
+            float(st.speed_rad_s[pt.ENGINE]), float(st.angle_rad[pt.ENGINE] % FOUR_PI),
+            float(t_v), float(impulse), *(float(value) for value in extra))
