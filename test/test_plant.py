@@ -70,7 +70,7 @@ def test_piston_force_never_exceeds_what_the_pressures_give(runs, cfg):
 def test_ring_slide_friction_of_eq7_slows_the_free_fly(cfg):
     """Eq. 7: f_R T_ST / R_I resists the sleeve sliding over the ring in free fly to the hub."""
     import dataclasses
-    plant = pl.Plant(cfg)
+    plant = pl.Plant(cfg, max_sub_step_s=1e-4)       # one sub-step: T_ST of the start state
     state, _ = plant.initial()
     sl = cfg.synchroniser.sleeve
     state = state._replace(phase=pl.FREE_FLY_HUB, sleeve_position_m=sl.ring_contact_position_m + 6e-4,
@@ -79,7 +79,7 @@ def test_ring_slide_friction_of_eq7_slows_the_free_fly(cfg):
     with_friction = plant.step(state, inputs, 1e-4)[0].sleeve_velocity_m_s
     cfg0 = dataclasses.replace(cfg, synchroniser=dataclasses.replace(
         cfg.synchroniser, sleeve=dataclasses.replace(sl, ring_slide_friction=0.0)))
-    without = pl.Plant(cfg0).step(state, inputs, 1e-4)[0].sleeve_velocity_m_s
+    without = pl.Plant(cfg0, max_sub_step_s=1e-4).step(state, inputs, 1e-4)[0].sleeve_velocity_m_s
     q, w = state.angle_rad, state.speed_rad_s
     u = np.zeros(15)
     u[pt.ENGINE] = 326.0
