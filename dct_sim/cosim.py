@@ -20,7 +20,7 @@ from dct_sim.physics.engine import EngineInputs, make_engine
 from dct_sim.physics.hydraulics import Actuator, ActuatorInputs
 from dct_sim.physics.numerics import nonfinite_fields, numerical_failure_text
 from dct_sim.physics.plant import BLOCKING, EXTRA_OUTPUTS, FREE_FLY_HUB, INDEXING, LOCKED, \
-    NEUTRAL, PHASE_NAMES, UNBLOCKING, Plant, PlantInputs
+    NEUTRAL, PHASE_NAMES, UNBLOCKING, Plant, PlantInputs, PlantOutputs
 from dct_sim.physics.tcu import ReferenceTcu, TcuInputs, TcuParams
 
 SCALAR_FIELDS = (
@@ -40,6 +40,8 @@ DOF_FIELDS = tuple((f"angle_{n}_rad", float) for n in pt.DOF_NAMES_OPEN) + \
 SERIES_DTYPE = np.dtype(list(SCALAR_FIELDS) + list(DOF_FIELDS))
 # plant outputs the ROS messages do not carry (yet): one row per macro step, beside the series
 EXTRA_DTYPE = np.dtype([(name, float) for name in EXTRA_OUTPUTS])
+_EXTRA_START = len(PlantOutputs._fields) - len(EXTRA_OUTPUTS)
+assert PlantOutputs._fields[_EXTRA_START:] == EXTRA_OUTPUTS
 
 EVENT_KEYS = ("solenoid_on_s", "sleeve_move_start_s", "ring_contact_s", "sync_complete_s",
               "unblock_s", "ring_release_s", "indexing_start_s", "lockup_s")
@@ -135,7 +137,7 @@ def simulate(config: SimConfig, engine_model: str | None = None, macro_step_s: f
                      a_out.supply_pressure_pa, a_out.piston_force_n,
                      a_out.force_velocity_gradient_n_s_m, a_out.engage_solenoid_on,
                      a_out.release_solenoid_on, cmd.engage_solenoid_on, *q.tolist(), *w.tolist()))
-        extra.append(tuple(getattr(p_out, name) for name in EXTRA_OUTPUTS))
+        extra.append(p_out[_EXTRA_START:])
         if clock.finished(k, p_out.locked):
             break
         p_in = PlantInputs(e_out.torque_nm, a_out.piston_force_n,

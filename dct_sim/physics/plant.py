@@ -264,6 +264,8 @@ class Plant:
         sl, ch, cone, ct = self.sp.sleeve, self.sp.chamfer, self.sp.cone, self.sp.contact
         x_ring = sl.ring_contact_position_m
         gap = ch.hub_gap_half_width_rad
+        v_reg = ct.seal_coulomb_regularisation_m_s
+        vp = self.vp
         a_cone = a_chamfer = a_sync = a_axial = a_applied = a_contact = a_dog = 0.0   # step sums
         p_applied = p_contact = p_dog = p_sync = 0.0                                 # step maxima
         f0, grad, v0 = inputs.piston_force_n, inputs.force_velocity_gradient_n_s_m, inputs.force_velocity_m_s
@@ -275,7 +277,7 @@ class Plant:
         for _ in range(n_sub):
             u[:] = 0.0
             u[pt.ENGINE] = inputs.engine_torque_nm            # the engine torque of this sub-step
-            t_v = resistance_torque_nm(self.vp, w[pt.VEHICLE])
+            t_v = resistance_torque_nm(vp, w.item(pt.VEHICLE))
             u[pt.VEHICLE] = -t_v
             slip = w.item(G2) - w.item(S2)
             t_cone = t_chamfer = t_dog = f_contact = 0.0
@@ -288,7 +290,7 @@ class Plant:
                 resist = sy.detent_force_n(sl, x)
                 if phase == FREE_FLY_RING:
                     resist += sy.squeeze_film_n(sl, v)
-                f_axial = max(f_act, 0.0)
+                f_axial = f_act if f_act > 0.0 else 0.0
                 if phase == NEUTRAL and f_act <= sl.detent_preload_n + sl.seal_drag_coulomb_n:
                     x = v = 0.0
                 else:
@@ -330,8 +332,9 @@ class Plant:
                 elif phase == FREE_FLY_HUB:                    # eq. 7: sliding over the ring teeth
                     t_cone = -self.visc_contact * slip
                     t_st = self._sticking_torque(q, w, u[[G2, S2]])
-                    resist = sy.ring_slide_friction_n(sl, ch, t_st) \
-                        * max(-1.0, min(1.0, v / ct.seal_coulomb_regularisation_m_s))
+                    ramp = v / v_reg                           # Coulomb sign, regularised
+                    ramp = 1.0 if ramp > 1.0 else -1.0 if ramp < -1.0 else ramp
+                    resist = sy.ring_slide_friction_n(sl, ch, t_st) * ramp
                 elif phase == INDEXING:                        # sleeve on the gear (hub) chamfers
                     delta = self._wrap_hub(hub_off + q.item(G2) - q.item(S2) - rel_ref)
                     sigma = 1.0 if delta >= 0 else -1.0
@@ -347,12 +350,15 @@ class Plant:
                         dog_contact, dog_sign = True, (1.0 if d > 0 else -1.0)
                         t_dog = -(ct.dog_stiffness_nm_rad * (d - dog_sign * gap)
                                   + ct.dog_damping_nm_s_rad * slip)
-                drag = sy.seal_drag_regularised_n(sl, v, ct.seal_coulomb_regularisation_m_s)
+                ramp = v / v_reg                   # = sy.seal_drag_regularised_n(sl, v, v_reg)
+                ramp = 1.0 if ramp > 1.0 else -1.0 if ramp < -1.0 else ramp
+                drag = sl.seal_drag_coulomb_n * ramp + sl.seal_drag_viscous_n_s_m * v
                 v += (f_act - drag - resist - f_contact) / sl.mass_kg * h
                 x += v * h
                 if phase == LOCKED and x >= sl.engaged_position_m:   # end stop
                     x, v = sl.engaged_position_m, 0.0
-                f_axial = f_contact if phase in (BLOCKING, UNBLOCKING, INDEXING) else max(f_act, 0.0)
+                f_axial = f_contact if phase in (BLOCKING, UNBLOCKING, INDEXING) else \
+                    f_act if f_act > 0.0 else 0.0
             if phase != BLOCKING:
                 t_sync = t_cone if phase == UNBLOCKING else t_cone + t_chamfer
             # ---- powertrain sub-step ----------------------------------------------------
@@ -452,4 +458,4 @@ class Plant:
             st.phase, float(t_cone), float(t_chamfer), float(t_sync),
             float(st.speed_rad_s[G2] - st.speed_rad_s[S2]), st.cone_stuck, st.locked,
             float(st.speed_rad_s[pt.ENGINE]), float(st.angle_rad[pt.ENGINE] % FOUR_PI),
-            float(t_v), float(impulse), *(float(value) for value in extra))
+            float(t_v), float(impulse), *extra)
