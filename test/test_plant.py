@@ -158,3 +158,26 @@ def test_runs_are_bit_for_bit_repeatable(cfg):
     short = cfg.replace_scenario(end_time_s=0.08)
     a, b = simulate(short, "harmonic"), simulate(short, "harmonic")
     assert a.series.tobytes() == b.series.tobytes()
+
+
+def _halved(cfg):
+    import dataclasses
+    sc = cfg.scenario
+    c = cfg.replace_scenario(macro_step_s=sc.macro_step_s / 2, plant_max_sub_step_s=sc.plant_max_sub_step_s / 2)
+    return dataclasses.replace(c, hydraulics=dataclasses.replace(c.hydraulics, sub_step_s=cfg.hydraulics.sub_step_s / 2))
+
+
+@pytest.mark.parametrize("engine", ["mean", "harmonic"])
+def test_events_and_peaks_converge_when_every_step_is_halved(runs, cfg, engine):
+    """Issue 11 targets: every event moves by < 0.5 % of its time, every peak by < 5 % (the
+    synchroniser torque by < 2 %) from the default steps to all steps halved."""
+    a = runs[engine].summary()
+    b = simulate(_halved(cfg), engine).summary()
+    for key, t in a["events"].items():
+        assert abs(t - b["events"][key]) <= 0.005 * b["events"][key], key
+    assert abs(a["peak_sync_torque_nm"] - b["peak_sync_torque_nm"]) < 0.02 * b["peak_sync_torque_nm"]
+    for key in ("peak_engagement_torque_nm", "peak_ring_contact_force_n", "peak_hub_contact_force_n",
+                "peak_piston_force_n", "peak_indexing_torque_nm"):
+        assert abs(a[key] - b[key]) < 0.05 * b[key], (key, a[key], b[key])
+    # and the engagement torque is an impact, not a held load: far above the static torques
+    assert a["peak_engagement_torque_nm"] > 5 * a["peak_sync_torque_nm"]

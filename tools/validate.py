@@ -68,6 +68,11 @@ def eigen_section(cfg, out, m):
         m[f"{state}_damping_within"] = z_ok
         out.write(f"\n{within} of {len(errors)} modes within 10 %, median error "
                   f"{np.median(errors) * 100:.2f} %; {z_ok} of {len(errors)} damping ratios match.\n\n")
+    out.write("The damping ratios are fitted (`tools/fit_damping.py`, docs/POWERTRAIN.md \"Damping\"). "
+              "Open modes 6 and 7 and closed mode 7 cannot match index-wise: they are the axle and the "
+              "flywheel-drum modes, which cross between the states in the paper (its axle mode at 229-231 Hz "
+              "lies between the flywheel mode's 233 and 225 Hz, so the damping figures swap rows) but not "
+              "here (our axle mode is at 250.5 Hz with Table 1's K_AX and J_DIFF, above both).\n\n")
 
 
 def run_pair(cfg):
