@@ -256,7 +256,11 @@ class Plant:
 
     def _advance(self, state: PlantState, inputs: PlantInputs, dt: float, n_sub: int):
         h = dt / n_sub
-        q, w = state.angle_rad.copy(), state.speed_rad_s.copy()
+        n = state.angle_rad.shape[0]
+        X = np.empty(3 * n)                   # [q, w, u]: the open 15-DOF steps update it in place
+        Y = np.empty(2 * n)
+        q, w, u = X[:n], X[n:2 * n], X[2 * n:]
+        q[:], w[:] = state.angle_rad, state.speed_rad_s
         x, v = state.sleeve_position_m, state.sleeve_velocity_m_s
         phase, stuck, locked = state.phase, state.cone_stuck, state.locked
         s, rel_ref, hub_off, d_off = state.slip_sign, state.rel_ref_rad, state.hub_offset_rad, \
@@ -271,9 +275,9 @@ class Plant:
         f0, grad, v0 = inputs.piston_force_n, inputs.force_velocity_gradient_n_s_m, inputs.force_velocity_m_s
         f_hi, f_lo = max(self.f_max_n, f0), min(-self.f_max_n, f0)      # see _force
         impulse_nm = 0.0
-        u = np.zeros(q.shape[0])
         t_v = 0.0
-        d_open, d_red, d_dog = (self._discretisation(key, h) for key in (False, True, "dog"))
+        d_open = self._discretisation(False, h)
+        d_red = d_dog = None                  # fetched when first needed
         for _ in range(n_sub):
             u[:] = 0.0
             u[pt.ENGINE] = inputs.engine_torque_nm            # the engine torque of this sub-step
@@ -364,6 +368,7 @@ class Plant:
             # ---- powertrain sub-step ----------------------------------------------------
             if locked or (stuck and phase == BLOCKING):
                 ur = self.T.T @ u - self.kd_r * d_off
+                d_red = d_red or self._discretisation(True, h)
                 qr, wr = d_red.step(q[self.keep], w[self.keep], ur)
                 q[self.keep], w[self.keep] = qr, wr
                 q[G2], w[G2] = q[S2] + d_off, w[S2]
@@ -374,9 +379,11 @@ class Plant:
                     k0 = ct.dog_stiffness_nm_rad * (rel_ref - hub_off + dog_sign * gap)
                     u[G2] += k0
                     u[S2] -= k0
-                    q, w = d_dog.step(q, w, u)
+                    d_dog = d_dog or self._discretisation("dog", h)
+                    np.dot(d_dog.PhiGamma, X, out=Y)
                 else:
-                    q, w = d_open.step(q, w, u)
+                    np.dot(d_open.PhiGamma, X, out=Y)
+                X[:2 * n] = Y                                  # q, w views now hold the step's end
                 if phase == BLOCKING and not stuck and slip != 0.0 and (w[G2] > w[S2]) != (slip > 0):
                     stuck = True                               # slip crossed zero: stick
                     w[G2] = w[S2] = (self.jg2 * w[G2] + self.js2 * w[S2]) / (self.jg2 + self.js2)
@@ -433,8 +440,8 @@ class Plant:
                 p_dog = abs(t_dog)
             if abs(t_sync - t_dog) > p_sync:
                 p_sync = abs(t_sync - t_dog)
-        new_state = PlantState(state.time_s + dt, q, w, x, v, phase, stuck, locked, s, rel_ref,
-                               hub_off, d_off)
+        new_state = PlantState(state.time_s + dt, q.copy(), w.copy(), x, v, phase, stuck, locked, s,
+                               rel_ref, hub_off, d_off)
         k = 1.0 / n_sub
         return new_state, self._outputs(new_state, a_cone * k, a_chamfer * k, a_sync * k, a_axial * k,
                                         t_v, abs(impulse_nm),
