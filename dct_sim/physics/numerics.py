@@ -34,13 +34,12 @@ def nonfinite_fields(record) -> list[str]:
     if isinstance(record, tuple):     # NamedTuple fast path: all floats finite, arrays finite
         total = 0.0
         for v in record:
-            t = type(v)
-            if t is float:
+            if isinstance(v, float):                         # float and numpy float64
                 total += v
-            elif t is _ndarray and v.dtype.kind == "f":
-                total += float(v.sum())
-            elif t is not bool and t is not int and t is not str and t is not tuple and \
-                    hasattr(v, "dtype") and v.dtype.kind == "f":
+            elif type(v) is _ndarray:
+                if v.dtype.kind == "f":
+                    total += float(v.sum())
+            elif hasattr(v, "dtype") and v.dtype.kind == "f":
                 total += float(v.sum())
         if _isfinite(total):
             return []
