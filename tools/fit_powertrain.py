@@ -14,7 +14,9 @@ states of the squared relative errors of the 11 best-matching of the 13 non-rigi
 (r3 1.2-1.5, r4 0.85-1.15, final drives 3-4.5, r4/r3 0.7-0.8, 3rd->4th overall step 1.15-1.5).
 
 Usage: .venv/bin/python tools/fit_powertrain.py [--base config/powertrain.yaml] [--free-ratio]
+        [--fit-states open|closed|open,closed] [--placement table1|exchanged|both]
   --free-ratio  also shows the fit with the 4.55 constraint dropped (diagnostic only).
+  --fit-states  hold-out check: fit on one state's modes only, the other's are predictions.
 Prints the candidates and the YAML lines to paste into config/powertrain.yaml.
 """
 from __future__ import annotations
@@ -63,9 +65,14 @@ def penalty(p: pt.PowertrainParams) -> float:
     return 10.0 * bad
 
 
+FIT_STATES = ("open", "closed")       # --fit-states: the Table 2 states the objective sees
+
+
 def objective(p: pt.PowertrainParams) -> float:
     s = 0.0
-    for e in errors(p).values():
+    for state, e in errors(p).items():
+        if state not in FIT_STATES:
+            continue
         a = np.sort(np.abs(e))
         s += float(np.sum(a[:eigen.TARGET_WITHIN] ** 2))
         s += 100.0 * max(0.0, a[eigen.TARGET_WITHIN - 1] - 0.09) ** 2   # keep 11 within 9 %
@@ -123,10 +130,19 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--base", default=str(ROOT / "config" / "powertrain.yaml"))
     ap.add_argument("--free-ratio", action="store_true")
+    ap.add_argument("--fit-states", default="open,closed",
+                    help="Table 2 states the fit sees (hold-out check: --fit-states open fits the "
+                         "freewheeling state only; the synchronised state's 13 modes are then predictions)")
+    ap.add_argument("--placement", choices=("table1", "exchanged", "both"), default="both")
     args = ap.parse_args(argv)
+    global FIT_STATES
+    FIT_STATES = tuple(x.strip() for x in args.fit_states.split(","))
+    if not set(FIT_STATES) <= {"open", "closed"} or not FIT_STATES:
+        ap.error("--fit-states: open, closed or open,closed")
+    print(f"fitted on: {', '.join(FIT_STATES)}; every other state's modes are predictions")
     base, _ = eigen.load_powertrain(args.base)
     results = {}
-    for placement in ("table1", "exchanged"):
+    for placement in (("table1", "exchanged") if args.placement == "both" else (args.placement,)):
         p, fun = fit(base, placement)
         results[placement] = (p, fun)
         print(summary(p, f"placement {placement}: trimmed LSQ objective {fun:.5f}"))
