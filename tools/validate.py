@@ -315,7 +315,9 @@ def fitted_section(cfg, out):
     out.write("| paper figure | status | what was tuned (config/) | by |\n|---|---|---|---|\n")
     out.write("| Table 2 frequencies, all 13 modes of both states | fitted | r3, r4, gamma_FD2, J_SH within Table 1's "
               "rounding, the K_C2/K_S2 placement (powertrain.yaml) | `tools/fit_powertrain.py`: trimmed least "
-              "squares over the best 11 of 13 modes per state, so no mode is held out |\n")
+              "squares over the best 11 of 13 modes per state, so no mode is held out. Hold-out check "
+              "(`tools/fit_powertrain.py --fit-states open`, docs/POWERTRAIN.md): fitted on the open state "
+              "only, the closed state's 13 modes as predictions are 11 within 10 %, median 0.49 % |\n")
     out.write("| Table 2 damping ratios (23 of 26 rows) | fitted | the eight damper coefficients except C_WC "
               "(powertrain.yaml) | `tools/fit_damping.py`; the 3 crossing rows (open 6, 7; closed 7) are "
               "left out and do not match |\n")
