@@ -6,10 +6,12 @@ per topology and step size). The nonlinear synchroniser enters as a torque pair 
 held over a sub-step; stiction and lockup switch to the constrained coordinates (gear2 and sync2
 merged), where the sticking torque is computed from the constrained dynamics.
 
-Phases (PlantState.msg): neutral -> detent -> free fly to the ring -> blocking (sleeve held,
-cone synchronises) -> unblocking (ring turned back with the gear; sleeve follows the chamfer
-rotation kinematically) -> free fly to the hub -> indexing (hub chamfers turn the gear;
-sleeve follows kinematically) -> locked (14 DOF).
+Phases (PlantState.msg): neutral -> detent -> free fly to the ring -> blocking (sleeve on the
+ring chamfers, cone synchronises) -> unblocking (ring turned back with the gear) -> free fly to
+the hub (eq. 7) -> indexing (gear chamfers turn the gear) -> locked (in the dog gaps: free play,
+then the flank impact; merged to 14 DOF at zero relative speed on the flank). The sleeve keeps
+its inertia throughout; it meets the ring and gear chamfers through penalty spring-dampers and
+the dog flanks through a torsional one inside the exact step (docs/SYNCHRONISER.md, "Contacts").
 """
 from __future__ import annotations
 
@@ -221,9 +223,10 @@ class Plant:
 
     def step(self, state: PlantState, inputs: PlantInputs, dt: float):
         """Advance [t, t+dt] with the inputs held. Quiet phases (neutral with the sleeve held,
-        blocking, locked) take the whole step at once, which the exact discretisation allows;
-        if an event (slip zero crossing, breakaway, sleeve release) falls inside, the step is
-        redone in sub-steps of at most ``max_sub_step_s``."""
+        blocking with the sleeve settled on the ring, locked off the dog flanks) take the whole
+        step at once, which the exact discretisation allows; if an event (slip zero crossing,
+        breakaway, sleeve release, a dog flank reached) falls inside, the step is redone in
+        sub-steps of at most ``max_sub_step_s``."""
         n_fine = max(1, math.ceil(dt / self.max_sub_step_s - 1e-9))
         if n_fine > 1 and self._quiet(state, inputs):
             coarse = self._advance(state, inputs, dt, 1)
