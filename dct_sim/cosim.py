@@ -55,8 +55,13 @@ class Result:
     series: np.ndarray
     extra: np.ndarray | None = None        # EXTRA_DTYPE rows, aligned with series
 
-    def summary(self) -> dict:
-        return summarise(self.series, self.engine, self.macro_step_s, self.wall_time_s, self.extra)
+    def summary(self, substep_peaks: bool = False) -> dict:
+        """The run's summary. By default from the series alone, so that it equals the summary
+        `dct-sim run` makes from its bag (the ROS messages do not carry the sub-step peaks yet);
+        ``substep_peaks=True``: the peaks are maxima over the plant sub-steps (``extra``), the
+        physical, step-converged figures (docs/VALIDATION.md)."""
+        return summarise(self.series, self.engine, self.macro_step_s, self.wall_time_s,
+                         self.extra if substep_peaks else None)
 
 
 _OPEN_FROM_CLOSED = np.array([i if i < pt.SYNC2 else i - 1 for i in range(len(pt.DOF_NAMES_OPEN))])
@@ -197,7 +202,8 @@ def summarise(series: np.ndarray, engine: str, macro_step_s: float, wall_time_s:
     """Events, stick-slip and the physical peaks of the engagement.
 
     With ``extra`` (the monolith's EXTRA_DTYPE rows) the peaks are maxima over the plant
-    sub-steps; from a bag (no extra) they fall back to the macro-step means of the series.
+    sub-steps; without (a bag, or ``Result.summary()``) they are maxima of the macro-step means
+    of the series (``peaks_from`` says which).
     ``peak_sync_torque_nm``: cone (+ chamfer) torque on gear2 while the sleeve is at the ring
     (blocking and unblocking: the synchronising torque); ``peak_indexing_torque_nm``: the
     gear-chamfer torque while indexing;

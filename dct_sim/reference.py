@@ -26,7 +26,10 @@ def add_arguments(parser) -> None:
 def write_result(result, out: Path) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     series = result.series
-    np.savez_compressed(out / "timeseries.npz", **{name: series[name] for name in series.dtype.names})
+    arrays = {name: series[name] for name in series.dtype.names}
+    if result.extra is not None:        # the plant's sub-step outputs (PlantOutputs.EXTRA_OUTPUTS)
+        arrays.update({name: result.extra[name] for name in result.extra.dtype.names})
+    np.savez_compressed(out / "timeseries.npz", **arrays)
     summary = result.summary()
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
@@ -40,6 +43,8 @@ def format_summary(summary: dict) -> str:
         lines.append(f"  {key:22s} {shown}")
     lines.append(f"  stick-slip episodes    {summary['stick_slip_episodes']}")
     lines.append(f"  peak sync torque       {summary['peak_sync_torque_nm']:.1f} Nm (cone, sleeve at the ring)")
+    if "peaks_from" in summary:
+        lines.append(f"  peaks from             {summary['peaks_from']}")
     if "peak_engagement_torque_nm" in summary:
         lines.append(f"  peak indexing torque   {summary['peak_indexing_torque_nm']:.1f} Nm (gear chamfers)")
         lines.append(f"  peak engagement torque {summary['peak_engagement_torque_nm']:.1f} Nm (dog-flank impact)")
@@ -69,5 +74,12 @@ def run(args) -> int:
         raise UserError(f"numerical failure: {err}", code=3) from None
     summary = write_result(result, out)
     print(format_summary(summary))
+    if result.extra is not None:
+        sub = result.summary(substep_peaks=True)
+        print("  sub-step peaks (physical, step-converged; the bag of `dct-sim run` does not carry them yet):")
+        print(f"    sync {sub['peak_sync_torque_nm']:.1f} Nm, indexing {sub['peak_indexing_torque_nm']:.1f} Nm, "
+              f"engagement {sub['peak_engagement_torque_nm']:.1f} Nm; contact {sub['peak_ring_contact_force_n']:.0f} N "
+              f"at the ring, {sub['peak_hub_contact_force_n']:.0f} N at the gear; piston {sub['peak_piston_force_n']:.0f} N")
+        (out / "summary_substep.json").write_text(json.dumps(sub, indent=2) + "\n")
     print(f"wrote {out / 'timeseries.npz'} and {out / 'summary.json'}")
     return 0 if summary["events"]["lockup_s"] is not None else 1

@@ -50,7 +50,7 @@ def test_sleeve_rests_on_the_compliant_ring_while_blocking(runs, cfg):
     # the bump at ring contact is a physical impact: above the static force, below v sqrt(k m)
     k = int(np.flatnonzero(blocking)[0])
     v_hit = s["sleeve_velocity_m_s"][k - 1]
-    bump = runs["mean"].summary()["peak_ring_contact_force_n"]
+    bump = runs["mean"].summary(substep_peaks=True)["peak_ring_contact_force_n"]
     assert f_max < bump < v_hit * np.sqrt(ct.ring_stiffness_n_m * sl.mass_kg) + f_max
 
 
@@ -113,7 +113,7 @@ def test_lockup_conserves_gear_and_sleeve_momentum(runs, cfg):
     g2 = f"speed_{pt.DOF_NAMES_OPEN[pt.GEAR2]}_rad_s"
     s2 = f"speed_{pt.DOF_NAMES_OPEN[pt.SYNC2]}_rad_s"
     assert s[g2][k] == s[s2][k]
-    summ = runs["mean"].summary()
+    summ = runs["mean"].summary(substep_peaks=True)
     # momentum jump at the merge, as a torque over one macro step, is tiny beside the impact
     assert summ["lockup_impulse_nm"] < 0.1 * summ["peak_engagement_torque_nm"]
     # the impact happened before the merge: flank torque seen while still unmerged
@@ -171,8 +171,8 @@ def _halved(cfg):
 def test_events_and_peaks_converge_when_every_step_is_halved(runs, cfg, engine):
     """Issue 11 targets: every event moves by < 0.5 % of its time, every peak by < 5 % (the
     synchroniser torque by < 2 %) from the default steps to all steps halved."""
-    a = runs[engine].summary()
-    b = simulate(_halved(cfg), engine).summary()
+    a = runs[engine].summary(substep_peaks=True)
+    b = simulate(_halved(cfg), engine).summary(substep_peaks=True)
     for key, t in a["events"].items():
         assert abs(t - b["events"][key]) <= 0.005 * b["events"][key], key
     assert abs(a["peak_sync_torque_nm"] - b["peak_sync_torque_nm"]) < 0.02 * b["peak_sync_torque_nm"]

@@ -123,8 +123,8 @@ def timeline_measurements(cfg, results, m):
     gear = s[f"speed_{pt.DOF_NAMES_OPEN[pt.GEAR2]}_rad_s"][i0:i1]
     m["indexing_freq_hz"], m["indexing_resolution_hz"] = dominant_frequency_hz(t, gear, fmin=300.0)
     m["indexing_window_s"] = float(t[-1] - t[0])
-    m["stick_slip_mean"] = results["mean"].summary()["stick_slip_episodes"]
-    m["stick_slip_harmonic"] = results["harmonic"].summary()["stick_slip_episodes"]
+    m["stick_slip_mean"] = results["mean"].summary(substep_peaks=True)["stick_slip_episodes"]
+    m["stick_slip_harmonic"] = results["harmonic"].summary(substep_peaks=True)["stick_slip_episodes"]
     f_max = math.pi * hy.piston_diameter_m ** 2 / 4 * (hy.supply_pressure_pa - hy.exhaust_pressure_pa)
     excess = -math.inf
     for r in results.values():
@@ -144,7 +144,7 @@ def timeline_section(cfg, results, out):
         out.write(f"| {key} | " + " | ".join(fmt_ms(ev[n][key]) for n in results) +
                   f" | {paper.get(key, '-')} |\n")
     out.write("\n")
-    sums = {n: r.summary() for n, r in results.items()}
+    sums = {n: r.summary(substep_peaks=True) for n, r in results.items()}
     out.write("Peaks (maxima over the plant sub-steps; `dct_sim.cosim.summarise`):\n\n")
     out.write("| peak | " + " | ".join(results) + " | paper |\n|---|" + "---|" * (len(results) + 1) + "\n")
     paper_peak = {"peak_engagement_torque_nm": "over 300 (numerical, step dependent)",
@@ -174,7 +174,7 @@ def checks_section(m, out):
 def engines_section(results, out):
     out.write("## 3. Mean vs harmonic engine (Section 5.2)\n\n")
     out.write("| | mean | harmonic |\n|---|---|---|\n")
-    sums = {n: r.summary() for n, r in results.items()}
+    sums = {n: r.summary(substep_peaks=True) for n, r in results.items()}
     for key, label in (("stick_slip_episodes", "stick-slip episodes (cone breakaways at the ring)"),
                        ("peak_sync_torque_nm", "peak synchroniser torque (Nm)"),
                        ("peak_engagement_torque_nm", "peak engagement (dog-flank) torque (Nm)")):
@@ -203,7 +203,7 @@ def crank_phase_section(cfg, out, n=24):
     out.write("| crank phase at t=0 (deg) | first stick (ms) | ring release (ms) | stick-slip episodes | "
               "lockup (ms) | engagement torque (Nm) | sync torque (Nm) | gear-chamfer force (N) |\n"
               "|---|---|---|---|---|---|---|---|\n")
-    base = simulate(cfg, "mean").summary()
+    base = simulate(cfg, "mean").summary(substep_peaks=True)
 
     def row(label, summ):
         e = summ["events"]
@@ -215,7 +215,7 @@ def crank_phase_section(cfg, out, n=24):
     sums = []
     for k in range(n):
         phase = k * math.pi / n
-        summ = simulate(cfg.replace_scenario(initial_crank_angle_rad=phase), "harmonic").summary()
+        summ = simulate(cfg.replace_scenario(initial_crank_angle_rad=phase), "harmonic").summary(substep_peaks=True)
         sums.append(summ)
         out.write(row(f"{math.degrees(phase):.1f}", summ))
     with_ss = sum(sm["stick_slip_episodes"] > 0 for sm in sums)
@@ -355,7 +355,7 @@ def convergence_section(cfg, out, m):
                "hub_force_peak_change": "peak_hub_contact_force_n", "piston_peak_change": "peak_piston_force_n",
                "engagement_peak_change": "peak_engagement_torque_nm"}
     for engine in ("mean", "harmonic"):
-        sums = [simulate(with_steps(cfg, *lv), engine).summary() for lv in levels]
+        sums = [simulate(with_steps(cfg, *lv), engine).summary(substep_peaks=True) for lv in levels]
         ev = [sm["events"] for sm in sums]
         out.write(f"**{engine} engine**\n\n| steps (macro / plant / hydraulic, s) | " +
                   " | ".join(keys) + " |\n|---|" + "---|" * len(keys) + "\n")
