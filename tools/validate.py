@@ -145,7 +145,7 @@ def timeline_section(cfg, results, out):
                   f" | {paper.get(key, '-')} |\n")
     out.write("\n")
     sums = {n: r.summary(substep_peaks=True) for n, r in results.items()}
-    out.write("Peaks (maxima over the plant sub-steps; `dct_sim.cosim.summarise`):\n\n")
+    out.write("Peaks (maxima over the plant sub-steps: `Result.summary(substep_peaks=True)`, `dct_sim.cosim.summarise` with the plant's extra outputs; `dct-sim reference` writes them to summary_substep.json):\n\n")
     out.write("| peak | " + " | ".join(results) + " | paper |\n|---|" + "---|" * (len(results) + 1) + "\n")
     paper_peak = {"peak_engagement_torque_nm": "over 300 (numerical, step dependent)",
                   "peak_piston_force_n": "-"}
