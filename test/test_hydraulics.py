@@ -103,3 +103,17 @@ def test_orifice_law_is_the_sharp_edged_one_above_the_transition(actuator):
 def test_newton_failure_stops_with_a_diagnostic(actuator):
     with pytest.raises(FloatingPointError, match="did not converge in 30 Newton iterations"):
         actuator._chamber_step(1e5, float("nan"), actuator.p.dead_volume_m3, 0.0, 1e-5)
+
+
+def test_cavitating_chamber_settles_at_zero_pressure(actuator):
+    """A chamber expanding faster than its orifice can fill it (the sleeve thrown back by a
+    contact) cavitates: the backward-Euler solution would lie below zero, the step returns the
+    floor instead of failing Newton."""
+    p = actuator.p
+    v0 = 0.86 * p.dead_volume_m3
+    expand = 5.2e-5                                            # m^3/s, the rate that used to fail
+    out = actuator._chamber_step(0.0, p.exhaust_pressure_pa, v0, expand, 1e-5)
+    assert out == 0.0
+    # slower expansion, which the orifice can feed: a positive pressure below the source
+    slow = actuator._chamber_step(p.exhaust_pressure_pa, p.exhaust_pressure_pa, v0, 1e-7, 1e-5)
+    assert 0.0 < slow < p.exhaust_pressure_pa
