@@ -154,6 +154,21 @@ def timeline_section(cfg, results, out):
                   f" | {paper_peak.get(key, '-')} |\n")
     out.write("| lockup_impulse_nm (gear2 momentum jump at the merge / macro step: not a torque) | " +
               " | ".join(f"{sums[n]['lockup_impulse_nm']:.2f}" for n in results) + " | - |\n\n")
+    out.write("The paper's lockup spike is 'over 300Nm' but, in its own words, 'developed numerically and "
+              "heavily dependent on the time step' (Section 5.1). Ours is the dog-flank contact torque: "
+              + ", ".join(f"{sums[n]['peak_engagement_torque_nm']:.0f} Nm ({n})" for n in results) +
+              ", step-converged (section 4), the same order as the paper's figure; over the crank phases "
+              "it spreads widely (statistics below), because the impact speed depends on the phase of the "
+              "1.8 kHz ringing when the gear reaches the flank. The first bump (ring contact) and the second "
+              "(gear chamfers) are predictions of the contact stiffnesses of `synchroniser.contact`; the paper "
+              "gives no figure for them.\n\n")
+    out.write("Note: the paper reports that the torque *changes direction* when the blocking chamfers take "
+              "over (Fig. 6, arrow 3). In this model the torque on the gear keeps its sign there: the ring "
+              "is massless and sits between cone and chamfers, and the chamfers turn ring and gear back in "
+              "the sense the cone had been braking the gear; what reverses is the torque balance on the ring "
+              "(cone minus chamfer torque goes from positive, ring on its index lug, to negative, ring turned "
+              "back). The torque on the gear does reverse after the ring is released, when the overshoot in "
+              "slip reverses the cone drag (Fig. 7's slip introduced before indexing).\n\n")
 
 
 def checks_section(m, out):
