@@ -30,7 +30,8 @@ from dct_sim.physics.engine import EngineInputs, make_engine
 from dct_sim.physics.hydraulics import Actuator, ActuatorInputs
 from dct_sim.physics.numerics import nonfinite_fields, numerical_failure_text
 from dct_sim.physics.plant import BLOCKING, EVENT_CONE_SLIP, EVENT_CONE_STICK, EVENT_NAMES, \
-    FREE_FLY_HUB, INDEXING, LOCKED, NEUTRAL, PHASE_NAMES, UNBLOCKING, Plant, PlantInputs
+    FREE_FLY_HUB, INDEXING, LOCKED, NEUTRAL, PHASE_NAMES, STEP_PEAK_OUTPUTS, UNBLOCKING, Plant, \
+    PlantInputs, PlantOutputs
 from dct_sim.physics.tcu import ReferenceTcu, TcuInputs, TcuParams
 
 SCALAR_FIELDS = (
@@ -50,14 +51,17 @@ DOF_FIELDS = tuple((f"angle_{n}_rad", float) for n in pt.DOF_NAMES_OPEN) + \
 #: per row, the transitions inside the step that ended at the row's time (PlantOutputs
 #: event_times_s / event_kinds reduced by :func:`event_row`): the first time of each kind in the
 #: step (NaN: none), the cone breakaways at the ring, and the peaks over the plant's sub-steps
+#: (PlantOutputs STEP_PEAK_OUTPUTS, as PlantState carries them)
 EVENT_TIME_FIELDS = tuple(f"event_{name}_s" for name in EVENT_NAMES)
 STEP_FIELDS = tuple((name, float) for name in EVENT_TIME_FIELDS) + (
-    ("ring_breakaways", np.int16), ("step_peak_sync_torque_nm", float),
-    ("step_peak_sleeve_force_n", float))
+    ("ring_breakaways", np.int16),) + tuple((name, float) for name in STEP_PEAK_OUTPUTS)
 SERIES_DTYPE = np.dtype(list(SCALAR_FIELDS) + list(DOF_FIELDS) + list(STEP_FIELDS))
 #: every in-step event of a run (Result.events)
 EVENT_DTYPE = np.dtype([("step", np.int64), ("time_s", float), ("kind", np.uint8)])
 COUPLINGS = ("tables", "derivative", "zoh")
+
+_PEAKS_START = len(PlantOutputs._fields) - len(STEP_PEAK_OUTPUTS)
+assert PlantOutputs._fields[_PEAKS_START:] == STEP_PEAK_OUTPUTS
 
 EVENT_KEYS = ("solenoid_on_s", "sleeve_move_start_s", "ring_contact_s", "sync_complete_s",
               "unblock_s", "ring_release_s", "indexing_start_s", "lockup_s")
@@ -194,7 +198,7 @@ def simulate(config: SimConfig, engine_model: str | None = None, macro_step_s: f
                      a_out.force_velocity_gradient_n_s_m, a_out.engage_solenoid_on,
                      a_out.release_solenoid_on, cmd.engage_solenoid_on, *q.tolist(), *w.tolist(),
                      *event_row(p_out.event_times_s, p_out.event_kinds, phase_before),
-                     p_out.step_peak_sync_torque_nm, p_out.step_peak_sleeve_force_n))
+                     *p_out[_PEAKS_START:]))
         ev_rows.extend((k, t, kind) for t, kind in zip(p_out.event_times_s, p_out.event_kinds))
         phase_before = p_out.phase
         if clock.finished(k, p_out.locked):
@@ -302,15 +306,56 @@ def stick_slip_episodes(series: np.ndarray) -> int:
 
 
 def summarise(series: np.ndarray, engine: str, macro_step_s: float, wall_time_s: float) -> dict:
-    """``peak_sync_torque_nm`` / ``peak_sleeve_force_n``: the largest over the plant's
-    sub-steps (the lockup impulse excluded: it is ``lockup_impulse_nm``)."""
+    """Events, stick-slip and the physical peaks of the engagement, from the series alone (so
+    that ``dct-sim run``'s summary from its bag equals the monolith's).
+
+    The peaks are maxima over the plant's internal sub-steps (the rows' ``step_peak_*``
+    fields, PlantOutputs.STEP_PEAK_OUTPUTS), each over the sub-steps of its phase(s):
+    ``peak_sync_torque_nm``: cone (+ chamfer) torque on gear2 while the sleeve is at the ring
+    (blocking and unblocking: the synchronising torque); ``peak_indexing_torque_nm``: cone +
+    gear-chamfer torque while indexing; ``peak_engagement_torque_nm``: the dog-flank impact
+    torque (the paper's lockup spike); ``peak_sleeve_force_n``: the axial sleeve force in any
+    phase; ``peak_ring_contact_force_n`` / ``peak_hub_contact_force_n``: the contact force at
+    the ring chamfers (first bump) and at the gear chamfers (second bump);
+    ``peak_piston_force_n``: the actuator force applied to the sleeve (within the pressure
+    bound). An older series without those fields gives the maxima of the step means of its
+    phase rows (``peaks_from`` says which).
+    ``lockup_impulse_nm``: gear2's momentum jump at the merge divided by the exchange step,
+    not a torque (about 0: the merge happens at zero relative speed on the flank).
+    """
     impulse = series["lockup_impulse_nm"]
-    if "step_peak_sync_torque_nm" in (series.dtype.names or ()):
-        torque = series["step_peak_sync_torque_nm"]
-        force = series["step_peak_sleeve_force_n"]
+
+    def peak(values, mask=None):
+        v = values if mask is None else values[mask]
+        return float(np.max(v)) if len(v) else 0.0
+
+    if "step_peak_piston_force_n" in (series.dtype.names or ()):
+        peaks = {
+            "peak_sync_torque_nm": peak(series["step_peak_sync_torque_nm"]),
+            "peak_indexing_torque_nm": peak(series["step_peak_indexing_torque_nm"]),
+            "peak_engagement_torque_nm": peak(series["step_peak_engagement_torque_nm"]),
+            "peak_sleeve_force_n": peak(series["step_peak_sleeve_force_n"]),
+            "peak_ring_contact_force_n": peak(series["step_peak_ring_contact_force_n"]),
+            "peak_hub_contact_force_n": peak(series["step_peak_hub_contact_force_n"]),
+            "peak_piston_force_n": peak(series["step_peak_piston_force_n"]),
+            "peaks_from": "sub-step maxima",
+        }
     else:
-        torque = np.where(impulse > 0, series["sync_torque_nm"] * 0, series["sync_torque_nm"])
+        phase = series["phase"]
+        ring = (phase == BLOCKING) | (phase == UNBLOCKING)
+        hub = phase == INDEXING
+        sync = np.abs(series["sync_torque_nm"])
         force = series["sleeve_force_n"]
+        peaks = {
+            "peak_sync_torque_nm": peak(sync, ring),
+            "peak_indexing_torque_nm": peak(sync, hub),
+            "peak_engagement_torque_nm": peak(np.where(impulse > 0, 0.0, sync), phase == LOCKED),
+            "peak_sleeve_force_n": peak(force),
+            "peak_ring_contact_force_n": peak(force, ring),
+            "peak_hub_contact_force_n": peak(force, hub),
+            "peak_piston_force_n": peak(series["piston_force_n"]),
+            "peaks_from": "exchange-step means",
+        }
     return {
         "engine": engine,
         "sim_time_s": float(series["time_s"][-1]),
@@ -318,8 +363,7 @@ def summarise(series: np.ndarray, engine: str, macro_step_s: float, wall_time_s:
         "macro_step_s": macro_step_s,
         "events": events(series),
         "stick_slip_episodes": stick_slip_episodes(series),
-        "peak_sync_torque_nm": float(np.max(np.abs(torque))) if len(torque) else 0.0,
-        "peak_sleeve_force_n": float(np.max(force)) if len(force) else 0.0,
+        **peaks,
         "lockup_impulse_nm": float(np.max(impulse)) if len(impulse) else 0.0,
     }
 

@@ -10,6 +10,7 @@ import math
 from dct_sim.physics.plant import PHASE_NAMES
 
 _isfinite = math.isfinite
+_ndarray = __import__("numpy").ndarray
 
 _FIELDS: dict[type, tuple[str, ...]] = {}
 
@@ -30,6 +31,18 @@ def _field_names(record) -> tuple[str, ...]:
 def nonfinite_fields(record) -> list[str]:
     """Names of the non-finite float fields (or float array fields) of a physics outputs
     record (a NamedTuple or dataclass) -- what a node checks before it publishes."""
+    if isinstance(record, tuple):     # NamedTuple fast path: all floats finite, arrays finite
+        total = 0.0
+        for v in record:
+            if isinstance(v, float):                         # float and numpy float64
+                total += v
+            elif type(v) is _ndarray:
+                if v.dtype.kind == "f":
+                    total += float(v.sum())
+            elif hasattr(v, "dtype") and v.dtype.kind == "f":
+                total += float(v.sum())
+        if _isfinite(total):
+            return []
     bad = []
     for name in _field_names(record):
         v = getattr(record, name)
