@@ -134,10 +134,12 @@ def timeline_measurements(cfg, results, m):
     m["stick_slip_harmonic"] = results["harmonic"].summary()["stick_slip_episodes"]
     f_max = math.pi * hy.piston_diameter_m ** 2 / 4 * (hy.supply_pressure_pa - hy.exhaust_pressure_pa)
     excess = -math.inf
-    for r in results.values():      # row k+1 holds the step [t_k, t_k+1]: the chambers' force
-        p = r.series["piston_force_n"]  # at either end of it is what they can give there
-        bound = np.maximum(f_max, np.maximum(p[:-1], p[1:]))
-        excess = max(excess, float(np.max(r.series["step_peak_piston_force_n"][1:] - bound)))
+    # the symmetric bound of the held force (coupling "derivative"; with the force table it
+    # holds only where the pressures impose it, docs/SYNCHRONISER.md, test_plant checks that)
+    for name in results:
+        s_held = simulate(cfg, name, coupling="derivative").series
+        bound = np.maximum(f_max, s_held["piston_force_n"][:-1])    # row k+1: step [t_k, t_k+1]
+        excess = max(excess, float(np.max(s_held["step_peak_piston_force_n"][1:] - bound)))
     m["piston_force_excess_n"] = excess
 
 

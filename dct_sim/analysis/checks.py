@@ -96,7 +96,7 @@ def validation_checks(m: dict) -> list[Check]:
         "harmonic > mean and harmonic > 0 (Figs. 8 and 11)",
         lambda a, b: a > 0 and a > b))
     c.append(_check(
-        "piston force applied to the sleeve within what the pressures give",
+        "piston force applied to the sleeve within what the pressures give (held force, coupling derivative)",
         ("piston_force_excess_n",), m,
         lambda e: f"max excess {e:+.3g} N",
         "<= 0: never above A (p_supply - p_exhaust) or the chambers' own force",

@@ -219,9 +219,14 @@ class Plant:
         drops quadratic in the sleeve velocity (F = F_stall - c v|v|, c fitted to the gradient
         at force_velocity_m_s): the linear correction doubles the quasi-steady force rise when
         the sleeve stops on the ring over a long exchange step (docs/SYNCHRONISER.md). Below
-        ORIFICE_CORRECTION_MIN_VELOCITY_M_S (laminar, near rest) it is linear; the bound is
-        A (p_supply - p_exhaust) or the table's force at that time if larger. ``_advance``
-        has the same arithmetic inline."""
+        ORIFICE_CORRECTION_MIN_VELOCITY_M_S (laminar, near rest) it is linear. The bound
+        A (p_supply - p_exhaust) (or the table's force at that time if larger) holds where the
+        pressures impose it: the upper one while the sleeve moves forward or rests (chamber 1
+        fed from supply, expanding), the lower one while it moves back. A sleeve pushed back
+        (bouncing off the gear chamfers) compresses chamber 1 above supply, which the orifice
+        law gives (v|v| < 0) and the symmetric bound cut off: with that, the harmonic engine's
+        lockup at a 1 ms exchange step was 0.62 ms from the 1e-5 s exchange, with this one
+        0.31 ms (docs/SYNCHRONISER.md). ``_advance`` has the same arithmetic inline."""
         table = inputs.force_table_n
         if not table:
             return self._force(inputs, v)
@@ -231,7 +236,11 @@ class Plant:
             f = f0 + g * (v * abs(v) - v_ref * abs(v_ref)) / (2.0 * abs(v_ref))
         else:
             f = f0 + g * (v - v_ref)
-        return min(max(f, min(-self.f_max_n, f0)), max(self.f_max_n, f0))
+        if v >= 0.0:
+            f = min(f, max(self.f_max_n, f0))
+        if v <= 0.0:
+            f = max(f, min(-self.f_max_n, f0))
+        return f
 
     def _engine_torque_at(self, inputs: PlantInputs, engine_angle_rad: float) -> float:
         """Engine torque at the plant's engine angle ``engine_angle_rad`` in the table's
@@ -387,7 +396,13 @@ class Plant:
                 f_hi, f_lo = max(f_max, f_ref), min(-f_max, f_ref)
             else:                             # = self._force(inputs, v)
                 f_act = f0 + grad * (v - v0)
-            f_act = f_hi if f_act > f_hi else f_lo if f_act < f_lo else f_act
+            if f_tab:     # the bound where the pressures impose it (_piston_force_at)
+                if v >= 0.0 and f_act > f_hi:
+                    f_act = f_hi
+                elif v <= 0.0 and f_act < f_lo:
+                    f_act = f_lo
+            else:
+                f_act = f_hi if f_act > f_hi else f_lo if f_act < f_lo else f_act
             # ---- synchroniser torque and sleeve motion for this sub-step -------------------
             if phase in (NEUTRAL, DETENT, FREE_FLY_RING):
                 t_cone = -self._viscous_coefficient(x) * slip
