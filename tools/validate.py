@@ -174,7 +174,8 @@ def timeline_section(cfg, results, out):
     out.write("The paper's lockup spike is 'over 300Nm' but, in its own words, 'developed numerically and "
               "heavily dependent on the time step' (Section 5.1). Ours is the dog-flank contact torque: "
               + ", ".join(f"{sums[n]['peak_engagement_torque_nm']:.0f} Nm ({n})" for n in results) +
-              ", step-converged (section 4), the same order as the paper's figure; over the crank phases "
+              ", the same order as the paper's figure (how far it is step-converged: section 4 and the "
+              "Checks table; it is the one peak that is not at the 1 ms exchange step); over the crank phases "
               "it spreads widely (statistics below), because the impact speed depends on the phase of the "
               "1.8 kHz ringing when the gear reaches the flank. The first bump (ring contact) and the second "
               "(gear chamfers) are predictions of the contact stiffnesses of `synchroniser.contact`; the paper "
@@ -287,7 +288,9 @@ def vibration_section(cfg, results, out):
     r_i = cfg.synchroniser.chamfer.pitch_radius_m
     out.write("### Sleeve relative vibration while synchronising (Fig. 12 a/c)\n\n")
     out.write("Quantity of docs/ANALYSIS.md: v = R_I (theta_gear2 - theta_sync2 - cubic trend) over the "
-              "blocking span, from the monolithic runs above (`vibration_section` in tools/validate.py; "
+              "blocking span, from monolithic runs exchanging every "
+              f"{WAVEFORM_EXCHANGE_S:g} s (rows 1 ms apart alias everything above 500 Hz; "
+              "`vibration_section` in tools/validate.py; "
               "`dct-sim fft BAG --window sync` gives the same from a bag). Bands from the FFT of v.\n\n")
     out.write("| engine | window (ms) | v rms (um) | below 300 Hz (um) | above 300 Hz (um) | "
               "sync2 speed at the 2nd engine order (rad/s amplitude) | engine torque 2nd order (Nm amplitude) |\n"
@@ -471,7 +474,8 @@ def main(argv=None):
     timeline_measurements(cfg, results, m)
     timeline_section(cfg, results, out)
     engines_section(results, out)
-    vibration_section(cfg, results, out)
+    # the vibration bands reach above 300 Hz: rows 1e-4 s apart (1 ms rows alias above 500 Hz)
+    vibration_section(cfg, {n: simulate(cfg, n, WAVEFORM_EXCHANGE_S) for n in results}, out)
     crank_phase_section(cfg, out)
     fitted_section(cfg, out)
     convergence_section(cfg, out, m)
