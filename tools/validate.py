@@ -21,38 +21,58 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from dct_sim.analysis import eigen  # noqa: E402
+from dct_sim.analysis.checks import damping_matches, validation_checks  # noqa: E402
 from dct_sim.config import load_config  # noqa: E402
 from dct_sim.cosim import EVENT_KEYS, events, simulate  # noqa: E402
 from dct_sim.physics import plant as pl  # noqa: E402
 from dct_sim.physics import powertrain as pt  # noqa: E402
+from dct_sim.physics import synchroniser as sy  # noqa: E402
 
-PAPER_RING_RELEASE_S = 0.140
-PAPER_INDEXING_HZ = 1788.0
+PEAK_KEYS = (("peak_sync_torque_nm", "sync torque (Nm)"),
+             ("peak_indexing_torque_nm", "indexing torque (Nm)"),
+             ("peak_engagement_torque_nm", "engagement torque (Nm)"),
+             ("peak_ring_contact_force_n", "ring contact force (N)"),
+             ("peak_hub_contact_force_n", "gear-chamfer contact force (N)"),
+             ("peak_piston_force_n", "piston force (N)"))
 
 
 def fmt_ms(t):
     return "never" if t is None else f"{t * 1e3:.2f}"
 
 
-def eigen_section(cfg, out):
-    out.write("## 1. Damped natural frequencies (Table 2)\n\n")
-    out.write("Command: `.venv/bin/dct-sim eigen` (the same numbers; `--json` for machines).\n\n")
+def eigen_section(cfg, out, m):
+    out.write("## 1. Damped natural frequencies and damping ratios (Table 2)\n\n")
+    out.write("Command: `.venv/bin/dct-sim eigen` (the same numbers; `--json` for machines). "
+              "A damping ratio matches when it is within 30 % of the paper's or rounds to the "
+              "paper's figure.\n\n")
     for state, locked in (("open", False), ("closed", True)):
         res = eigen.damped_modes(pt.build_matrices(cfg.powertrain, locked=locked))
         paper = eigen.PAPER_TABLE2[state]
         out.write(f"**{state}** ({'4th gear synchronised' if locked else '4th gear freewheeling'}): "
                   f"{res['rigid_body_modes']} rigid-body mode(s).\n\n")
-        out.write("| mode | ours (Hz) | paper (Hz) | error | ours zeta (%) | paper zeta (%) |\n|---|---|---|---|---|---|\n")
-        errors = []
+        out.write("| mode | ours (Hz) | paper (Hz) | error | ours zeta (%) | paper zeta (%) | zeta error | zeta matches |\n"
+                  "|---|---|---|---|---|---|---|---|\n")
+        errors, z_ok = [], 0
         for i, (mode, ref) in enumerate(zip(res["modes"], paper)):
             f_paper, z_paper = ref
             err = (mode["freq_hz"] - f_paper) / f_paper
             errors.append(abs(err))
+            z = mode["damping_ratio"]
+            ok = damping_matches(z, z_paper)
+            z_ok += ok
             out.write(f"| {i + 3} | {mode['freq_hz']:.1f} | {f_paper:g} | {err * 100:+.1f} % | "
-                      f"{mode['damping_ratio'] * 100:.3f} | {z_paper:g} |\n")
+                      f"{z * 100:.3f} | {z_paper:g} | {(z * 100 - z_paper) / z_paper * 100:+.0f} % | "
+                      f"{'yes' if ok else 'no'} |\n")
         within = sum(e <= 0.10 for e in errors)
+        m[f"{state}_freq_within"], m[f"{state}_freq_median"] = within, float(np.median(errors))
+        m[f"{state}_damping_within"] = z_ok
         out.write(f"\n{within} of {len(errors)} modes within 10 %, median error "
-                  f"{np.median(errors) * 100:.2f} % (target: at least 11, median at most 3 %).\n\n")
+                  f"{np.median(errors) * 100:.2f} %; {z_ok} of {len(errors)} damping ratios match.\n\n")
+    out.write("The damping ratios are fitted (`tools/fit_damping.py`, docs/POWERTRAIN.md \"Damping\"). "
+              "Open modes 6 and 7 and closed mode 7 cannot match index-wise: they are the axle and the "
+              "flywheel-drum modes, which cross between the states in the paper (its axle mode at 229-231 Hz "
+              "lies between the flywheel mode's 233 and 225 Hz, so the damping figures swap rows) but not "
+              "here (our axle mode is at 250.5 Hz with Table 1's K_AX and J_DIFF, above both).\n\n")
 
 
 #: exchange step of the run whose rows the waveform checks (torque balance, indexing spectrum)
@@ -75,16 +95,63 @@ def dominant_frequency_hz(t, x, fmin=200.0):
     return float(freq[band][np.argmax(spec[band])]), 1.0 / (t[-1] - t[0])
 
 
+def timeline_measurements(cfg, results, m):
+    """The numbers the timeline checks read (dct_sim.analysis.checks), from the two runs."""
+    sl, ch, cone = cfg.synchroniser.sleeve, cfg.synchroniser.chamfer, cfg.synchroniser.cone
+    hy = cfg.hydraulics
+    run = results["mean"]
+    e = events(run.series)
+    m["macro_step_s"] = run.macro_step_s
+    m["solenoid_on_s"] = e["solenoid_on_s"]
+    m["initial_displacement_s"] = e["ring_contact_s"] - e["solenoid_on_s"]
+    m["ring_release_s"] = e["ring_release_s"]
+    # the waveform measurements read the rows of a run exchanging every WAVEFORM_EXCHANGE_S
+    s = simulate(cfg, "mean", WAVEFORM_EXCHANGE_S).series
+    e = events(s)
+    blocking = (s["phase"] == pl.BLOCKING) & (s["time_s"] > e["ring_contact_s"] + 0.01)
+    m["blocking_sleeve_travel_m"] = float(np.ptp(s["sleeve_position_m"][blocking]))
+    m["ring_chamfer_depth_m"] = ch.ring_chamfer_depth_m
+    i_sync = int(np.flatnonzero(s["time_s"] >= e["sync_complete_s"])[0])
+    m["cone_before_nm"] = float(np.mean(s["cone_torque_nm"][i_sync - 20:i_sync - 5]))
+    m["chamfer_before_nm"] = float(np.mean(s["chamfer_torque_nm"][i_sync - 20:i_sync - 5]))
+    # rows k+1.. hold steps that started in unblocking
+    i_unb = int(np.flatnonzero(s["phase"] == pl.UNBLOCKING)[0])
+    rows = np.arange(i_unb + 1, i_unb + 11)
+    rows = rows[s["phase"][rows - 1] == pl.UNBLOCKING]
+    sign = 1.0 if s["slip_speed_rad_s"][np.flatnonzero(s["phase"] == pl.BLOCKING)[0]] >= 0 else -1.0
+    eq5 = [-sign * min(sy.chamfer_torque_nm(ch, f, v >= 0), sy.cone_friction_torque_nm(cone, f, static=True))
+           for f, v in zip(s["sleeve_force_n"][rows], s["sleeve_velocity_m_s"][rows])]
+    m["unblock_torque_nm"] = float(np.mean(s["sync_torque_nm"][rows]))
+    m["unblock_eq5_torque_nm"] = float(np.mean(eq5))
+    flank = np.flatnonzero(s["step_peak_engagement_torque_nm"] > 0)
+    i0 = int(np.flatnonzero(s["phase"] == pl.INDEXING)[0])
+    i1 = int(flank[0]) if flank.size else len(s)
+    t = s["time_s"][i0:i1]
+    gear = s[f"speed_{pt.DOF_NAMES_OPEN[pt.GEAR2]}_rad_s"][i0:i1]
+    m["indexing_freq_hz"], m["indexing_resolution_hz"] = dominant_frequency_hz(t, gear, fmin=300.0)
+    m["indexing_window_s"] = float(t[-1] - t[0])
+    m["stick_slip_mean"] = results["mean"].summary()["stick_slip_episodes"]
+    m["stick_slip_harmonic"] = results["harmonic"].summary()["stick_slip_episodes"]
+    f_max = math.pi * hy.piston_diameter_m ** 2 / 4 * (hy.supply_pressure_pa - hy.exhaust_pressure_pa)
+    excess = -math.inf
+    # the symmetric bound of the held force (coupling "derivative"; with the force table it
+    # holds only where the pressures impose it, docs/SYNCHRONISER.md, test_plant checks that)
+    for name in results:
+        s_held = simulate(cfg, name, coupling="derivative").series
+        bound = np.maximum(f_max, s_held["piston_force_n"][:-1])    # row k+1: step [t_k, t_k+1]
+        excess = max(excess, float(np.max(s_held["step_peak_piston_force_n"][1:] - bound)))
+    m["piston_force_excess_n"] = excess
+
+
 def timeline_section(cfg, results, out):
-    sl = cfg.synchroniser.sleeve
     out.write("## 2. Engagement timeline (Figs. 6-11)\n\n")
     out.write("Command: `.venv/bin/dct-sim reference --engine mean --out out/mean` (and `--engine harmonic`); "
               f"exchange step {cfg.scenario.exchange_step_s:g} s, plant sub-step "
               f"{cfg.scenario.plant_max_sub_step_s:g} s ({cfg.scenario.plant_input_sub_step_s:g} s in quiet "
-              "phases while the engine torque varies); event times at the plant's sub-step resolution. "
-              "The waveform checks below (sleeve held, torque balance, indexing spectrum) read the rows of "
-              f"a run exchanging every {WAVEFORM_EXCHANGE_S:g} s (`--macro-step {WAVEFORM_EXCHANGE_S:g}`): "
-              "the default run's rows are one exchange step apart.\n\n")
+              "phases while the inputs vary or the sleeve rests on the ring); event times and peaks at the "
+              "plant's sub-step resolution. The waveform checks (sleeve held, torque balance, indexing "
+              f"spectrum) read the rows of a run exchanging every {WAVEFORM_EXCHANGE_S:g} s "
+              f"(`--macro-step {WAVEFORM_EXCHANGE_S:g}`): the default run's rows are one exchange step apart.\n\n")
     out.write("| event (ms) | " + " | ".join(results) + " | paper |\n|---|" + "---|" * (len(results) + 1) + "\n")
     paper = {"solenoid_on_s": "50", "ring_release_s": "~140"}
     ev = {name: events(r.series) for name, r in results.items()}
@@ -92,55 +159,49 @@ def timeline_section(cfg, results, out):
         out.write(f"| {key} | " + " | ".join(fmt_ms(ev[n][key]) for n in results) +
                   f" | {paper.get(key, '-')} |\n")
     out.write("\n")
-    m = simulate(cfg, "mean", WAVEFORM_EXCHANGE_S).series
-    e = events(m)
-    checks = []
-    initial = e["ring_contact_s"] - e["solenoid_on_s"]
-    checks.append(("actuation at 50 ms (solenoid delay)", f"{e['solenoid_on_s'] * 1e3:.1f} ms",
-                   abs(e["solenoid_on_s"] - 0.05) < 1e-9))
-    checks.append(("initial displacement (actuation to ring contact) under 5 ms", f"{initial * 1e3:.2f} ms",
-                   initial < 5e-3))
-    blocking = m["phase"] == pl.BLOCKING
-    drift = float(np.max(np.abs(m["sleeve_position_m"][blocking] - sl.ring_contact_position_m)))
-    checks.append(("sleeve held during speed synchronisation (max movement while blocking)",
-                   f"{drift * 1e6:.3f} um", drift < 1e-6))
-    i_sync = int(np.flatnonzero(m["time_s"] >= e["sync_complete_s"])[0])
-    cone_before = float(np.mean(m["cone_torque_nm"][i_sync - 20:i_sync - 5]))
-    chamfer_before = float(np.mean(m["chamfer_torque_nm"][i_sync - 20:i_sync - 5]))
-    i_unblock = int(np.flatnonzero(m["phase"] == pl.UNBLOCKING)[0])
-    after = float(np.mean(m["sync_torque_nm"][i_unblock + 1:i_unblock + 11]))
-    checks.append(("torque balance at the end of synchronisation: while slipping the cone torque exceeds the "
-                   "blocking-chamfer torque (ring held); at zero slip the chamfer torque wins and the gear "
-                   "torque changes from the cone to the chamfer law (see note 1)",
-                   f"cone {cone_before:+.2f} Nm vs chamfer {chamfer_before:+.2f} Nm, then {after:+.2f} Nm",
-                   abs(cone_before) > abs(chamfer_before) and abs(after - chamfer_before) < 0.2 * abs(chamfer_before)))
-    rel = e["ring_release_s"]
-    checks.append(("ring released near 140 ms", f"{rel * 1e3:.1f} ms ({(rel - PAPER_RING_RELEASE_S) / PAPER_RING_RELEASE_S * 100:+.1f} %)",
-                   abs(rel - PAPER_RING_RELEASE_S) < 0.015))
-    idx = m["phase"] == pl.INDEXING
-    if np.count_nonzero(idx) > 8:
-        t = m["time_s"][idx]
-        gear = m[f"speed_{pt.DOF_NAMES_OPEN[pt.GEAR2]}_rad_s"][idx]
-        f_dom, res = dominant_frequency_hz(t, gear, fmin=300.0)
-        checks.append(("indexing oscillation at the open-state local mode of the freewheeling "
-                       "components (paper: 1788 Hz): dominant line above 300 Hz of the gear2 speed "
-                       "in the indexing window",
-                       f"{f_dom:.0f} Hz (ptp {np.ptp(gear):.2f} rad/s; {len(t)} samples, "
-                       f"resolution {res:.0f} Hz)",
-                       abs(f_dom - PAPER_INDEXING_HZ) <= max(res, 0.1 * PAPER_INDEXING_HZ)))
-    summ = results["mean"].summary()
-    checks.append(("lockup torque impulse (paper: over 300 Nm, step dependent)",
-                   f"{summ['lockup_impulse_nm']:.0f} Nm at a {results['mean'].macro_step_s:g} s step", True))
-    out.write("| check | ours | holds |\n|---|---|---|\n")
-    for what, value, ok in checks:
-        out.write(f"| {what} | {value} | {'yes' if ok else 'NO'} |\n")
-    out.write("\nNote 1: the paper reports that the torque *changes direction* here. In this model the "
-              "torque on the gear keeps its sign: the ring is massless and sits between cone and chamfers, "
-              "and the chamfers turn ring and gear back in the same sense the cone had been braking the "
-              "gear; what reverses is the torque balance on the ring (cone minus chamfer torque goes "
-              "from positive, ring pressed on its index lug, to negative, ring turned back). The "
-              "sign of the torque on the gear does reverse after the ring is released, when the "
-              "overshoot in slip speed reverses the cone drag (Fig. 7's slip introduced before indexing).\n\n")
+    sums = {n: r.summary() for n, r in results.items()}
+    out.write("Peaks (maxima over the plant sub-steps, carried per exchange step in the series' `step_peak_*` "
+              "fields and in PlantState; `dct_sim.cosim.summarise`, so `dct-sim reference` and `dct-sim run` "
+              "print the same):\n\n")
+    out.write("| peak | " + " | ".join(results) + " | paper |\n|---|" + "---|" * (len(results) + 1) + "\n")
+    paper_peak = {"peak_engagement_torque_nm": "over 300 (numerical, step dependent)",
+                  "peak_piston_force_n": "-"}
+    for key, label in PEAK_KEYS:
+        out.write(f"| {label} | " + " | ".join(f"{sums[n][key]:.1f}" for n in results) +
+                  f" | {paper_peak.get(key, '-')} |\n")
+    out.write("| lockup_impulse_nm (gear2 momentum jump at the merge / exchange step: not a torque) | " +
+              " | ".join(f"{sums[n]['lockup_impulse_nm']:.2f}" for n in results) + " | - |\n\n")
+    out.write("The paper's lockup spike is 'over 300Nm' but, in its own words, 'developed numerically and "
+              "heavily dependent on the time step' (Section 5.1). Ours is the dog-flank contact torque: "
+              + ", ".join(f"{sums[n]['peak_engagement_torque_nm']:.0f} Nm ({n})" for n in results) +
+              ", the same order as the paper's figure (how far it is step-converged: section 4 and the "
+              "Checks table; it is the one peak that is not at the 1 ms exchange step); over the crank phases "
+              "it spreads widely (statistics below), because the impact speed depends on the phase of the "
+              "1.8 kHz ringing when the gear reaches the flank. The first bump (ring contact) and the second "
+              "(gear chamfers) are predictions of the contact stiffnesses of `synchroniser.contact`; the paper "
+              "gives no figure for them.\n\n")
+    out.write("Note: the paper reports that the torque *changes direction* when the blocking chamfers take "
+              "over (Fig. 6, arrow 3). In this model the torque on the gear keeps its sign there: the ring "
+              "is massless and sits between cone and chamfers, and the chamfers turn ring and gear back in "
+              "the sense the cone had been braking the gear; what reverses is the torque balance on the ring "
+              "(cone minus chamfer torque goes from positive, ring on its index lug, to negative, ring turned "
+              "back). The torque on the gear does reverse after the ring is released, when the overshoot in "
+              "slip reverses the cone drag (Fig. 7's slip introduced before indexing).\n\n")
+
+
+def checks_section(m, out):
+    out.write("## Checks\n\n")
+    out.write("Each check compares a computed number with the tolerance beside it "
+              "(`dct_sim/analysis/checks.py`; test/test_validation_checks.py shows each one fails "
+              "when its input is perturbed). The convergence checks compare the default steps with "
+              "every step halved (section 4).\n\n")
+    out.write("| check | ours | criterion | holds |\n|---|---|---|---|\n")
+    checks = validation_checks(m)
+    for c in checks:
+        out.write(f"| {c.name} | {c.shown} | {c.criterion} | {'yes' if c.passed else 'NO'} |\n")
+    n_ok = sum(c.passed for c in checks)
+    out.write(f"\n{n_ok} of {len(checks)} checks hold.\n\n")
+    return checks
 
 
 def engines_section(results, out):
@@ -149,7 +210,7 @@ def engines_section(results, out):
     sums = {n: r.summary() for n, r in results.items()}
     for key, label in (("stick_slip_episodes", "stick-slip episodes (cone breakaways at the ring)"),
                        ("peak_sync_torque_nm", "peak synchroniser torque (Nm)"),
-                       ("lockup_impulse_nm", "lockup impulse (Nm)")):
+                       ("peak_engagement_torque_nm", "peak engagement (dog-flank) torque (Nm)")):
         out.write(f"| {label} | {sums['mean'][key]:.4g} | {sums['harmonic'][key]:.4g} |\n")
     ripple = []
     for n in ("mean", "harmonic"):
@@ -163,39 +224,151 @@ def engines_section(results, out):
     out.write("\n")
 
 
-def crank_phase_section(cfg, out, n=12):
+def crank_phase_section(cfg, out, n=24):
     out.write("### Crank phase at t = 0\n\n")
     out.write("The paper does not give the crank phase at the start of the run, and with the harmonic "
               "engine the outcome at the end of synchronisation depends on it: the cone sticks "
               "when a dip of the slip-speed ripple (second engine order, ~58 Hz) reaches zero, and "
               "whether it then breaks away or the chamfers turn the ring back depends on the sleeve's "
-              "acceleration at that instant. The sweep covers one firing interval (pi rad of crank):\n\n")
-    out.write("| crank phase at t=0 (deg) | first stick (ms) | ring release (ms) | stick to release (ms) | "
-              "stick-slip episodes | lockup (ms) |\n|---|---|---|---|---|---|\n")
+              "acceleration at that instant. The sweep covers one firing interval (pi rad of crank) "
+              f"in {n} phases, harmonic engine (`simulate(cfg.replace_scenario(initial_crank_angle_rad=phi), "
+              "'harmonic')` for each phi; `crank_phase_section` in tools/validate.py):\n\n")
+    out.write("| crank phase at t=0 (deg) | first stick (ms) | ring release (ms) | stick-slip episodes | "
+              "lockup (ms) | engagement torque (Nm) | sync torque (Nm) | gear-chamfer force (N) |\n"
+              "|---|---|---|---|---|---|---|---|\n")
     base = simulate(cfg, "mean").summary()
-    e = base["events"]
-    out.write(f"| mean engine (any) | {fmt_ms(e['sync_complete_s'])} | {fmt_ms(e['ring_release_s'])} | "
-              f"{(e['ring_release_s'] - e['sync_complete_s']) * 1e3:.1f} | {base['stick_slip_episodes']} | "
-              f"{fmt_ms(e['lockup_s'])} |\n")
-    with_ss = 0
+
+    def row(label, summ):
+        e = summ["events"]
+        return (f"| {label} | {fmt_ms(e['sync_complete_s'])} | {fmt_ms(e['ring_release_s'])} | "
+                f"{summ['stick_slip_episodes']} | {fmt_ms(e['lockup_s'])} | "
+                f"{summ['peak_engagement_torque_nm']:.0f} | {summ['peak_sync_torque_nm']:.1f} | "
+                f"{summ['peak_hub_contact_force_n']:.0f} |\n")
+    out.write(row("mean engine (any)", base))
+    sums = []
     for k in range(n):
         phase = k * math.pi / n
         summ = simulate(cfg.replace_scenario(initial_crank_angle_rad=phase), "harmonic").summary()
-        e = summ["events"]
-        with_ss += summ["stick_slip_episodes"] > 0
-        out.write(f"| {math.degrees(phase):.0f} | {fmt_ms(e['sync_complete_s'])} | {fmt_ms(e['ring_release_s'])} | "
-                  f"{(e['ring_release_s'] - e['sync_complete_s']) * 1e3:.1f} | {summ['stick_slip_episodes']} | "
-                  f"{fmt_ms(e['lockup_s'])} |\n")
-    mean_ss = base["stick_slip_episodes"]
-    mean_text = "never with the mean engine" if mean_ss == 0 else (
-        f"{mean_ss} time(s) with the mean engine at this exchange step (a fall-back from unblocking "
-        "to blocking right after unblocking starts: with the mean engine it comes and goes with the "
-        "step size, see section 6, so it is a numerical sensitivity at the start of unblocking, not "
-        "the harmonic engine's stick-slip)")
-    out.write(f"\nStick-slip before unblocking appears in {with_ss} of {n} phases with the harmonic "
-              f"engine and {mean_text}. The shipped scenario uses "
-              f"{math.degrees(cfg.scenario.initial_crank_angle_rad):.0f} deg, one of the phases that show "
-              "the paper's Fig. 11; in the others the ripple can also speed the unblocking up.\n\n")
+        sums.append(summ)
+        out.write(row(f"{math.degrees(phase):.1f}", summ))
+    with_ss = sum(sm["stick_slip_episodes"] > 0 for sm in sums)
+
+    def spread(values):
+        v = np.asarray([x for x in values if x is not None], float)
+        return f"{v.min():.4g} .. {v.max():.4g} (mean {v.mean():.4g}, std {v.std():.2g})"
+    out.write(f"\nStatistics over the {n} phases (harmonic engine):\n\n")
+    out.write(f"- share of phases with stick-slip before unblocking: {with_ss} of {n} "
+              f"({with_ss / n * 100:.0f} %); mean engine: {base['stick_slip_episodes']} episode(s)\n")
+    out.write("- ring release (ms): " + spread([sm["events"]["ring_release_s"] * 1e3 for sm in sums]) + "\n")
+    out.write("- lockup, sleeve into the dog gaps (ms): " +
+              spread([sm["events"]["lockup_s"] * 1e3 for sm in sums if sm["events"]["lockup_s"]]) + "\n")
+    out.write("- peak engagement torque (Nm): " + spread([sm["peak_engagement_torque_nm"] for sm in sums]) +
+              f"; mean engine {base['peak_engagement_torque_nm']:.0f} Nm\n")
+    out.write("- peak synchroniser torque (Nm): " + spread([sm["peak_sync_torque_nm"] for sm in sums]) + "\n")
+    out.write("- peak gear-chamfer contact force, second bump (N): " +
+              spread([sm["peak_hub_contact_force_n"] for sm in sums]) + "\n\n")
+    out.write(f"The shipped scenario uses {math.degrees(cfg.scenario.initial_crank_angle_rad):.0f} deg "
+              "(a phase chosen to show the paper's Fig. 11: a tuned, not a predicted, value).\n\n")
+
+
+def band_rms(t, x, f_split):
+    """RMS of x below and above f_split (Hz), from its FFT (Parseval, one-sided)."""
+    X = np.fft.rfft(x)
+    f = np.fft.rfftfreq(len(x), t[1] - t[0])
+    p = np.abs(X) ** 2
+    p[1:] *= 2.0
+    if len(x) % 2 == 0:
+        p[-1] /= 2.0
+    p /= len(x) ** 2
+    return float(np.sqrt(p[f < f_split].sum())), float(np.sqrt(p[f >= f_split].sum()))
+
+
+def vibration_section(cfg, results, out):
+    """Issue 11, item 5: the sleeve relative vibration in the synchronisation window."""
+    r_i = cfg.synchroniser.chamfer.pitch_radius_m
+    out.write("### Sleeve relative vibration while synchronising (Fig. 12 a/c)\n\n")
+    out.write("Quantity of docs/ANALYSIS.md: v = R_I (theta_gear2 - theta_sync2 - cubic trend) over the "
+              "blocking span, from monolithic runs exchanging every "
+              f"{WAVEFORM_EXCHANGE_S:g} s (rows 1 ms apart alias everything above 500 Hz; "
+              "`vibration_section` in tools/validate.py; "
+              "`dct-sim fft BAG --window sync` gives the same from a bag). Bands from the FFT of v.\n\n")
+    out.write("| engine | window (ms) | v rms (um) | below 300 Hz (um) | above 300 Hz (um) | "
+              "sync2 speed at the 2nd engine order (rad/s amplitude) | engine torque 2nd order (Nm amplitude) |\n"
+              "|---|---|---|---|---|---|---|\n")
+    rows = {}
+    for name, r in results.items():
+        s = r.series
+        blk = np.flatnonzero(s["phase"] == pl.BLOCKING)
+        t = s["time_s"][blk]
+        rel = s[f"angle_{pt.DOF_NAMES_OPEN[pt.GEAR2]}_rad"][blk] - s[f"angle_{pt.DOF_NAMES_OPEN[pt.SYNC2]}_rad"][blk]
+        tau = (t - t.mean()) / (t[-1] - t[0])
+        v = r_i * (rel - np.polyval(np.polyfit(tau, rel, 3), tau))
+        lo, hi = band_rms(t, v, 300.0)
+        # 2nd engine order: twice the crank speed, by projection on the local frequency
+        w_e = s["engine_speed_rad_s"][blk]
+        phase = np.cumsum(2.0 * w_e) * (t[1] - t[0])
+        ws = s[f"speed_{pt.DOF_NAMES_OPEN[pt.SYNC2]}_rad_s"][blk]
+        ws = ws - np.polyval(np.polyfit(tau, ws, 3), tau)
+        amp_s = 2.0 * abs(np.mean(ws * np.exp(-1j * phase)))
+        te = s["engine_torque_nm"][blk] - np.mean(s["engine_torque_nm"][blk])
+        amp_e = 2.0 * abs(np.mean(te * np.exp(-1j * phase)))
+        rows[name] = (float(np.sqrt(np.mean(v ** 2))), lo, hi, amp_s, amp_e)
+        out.write(f"| {name} | {t[0] * 1e3:.1f}-{t[-1] * 1e3:.1f} | {rows[name][0] * 1e6:.3f} | {lo * 1e6:.3f} | "
+                  f"{hi * 1e6:.3f} | {amp_s:.3f} | {amp_e:.0f} |\n")
+    if "mean" in rows and "harmonic" in rows:
+        m, h = rows["mean"], rows["harmonic"]
+        out.write(f"\nRatio harmonic / mean: {h[0] / m[0]:.0f}x overall, {h[1] / m[1]:.0f}x below 300 Hz, "
+                  f"{h[2] / m[2]:.1f}x above 300 Hz.\n\n")
+        recept = h[3] / h[4] if h[4] else float("nan")
+        out.write(
+            "Why, and why we keep it: with the mean engine nothing forces the driveline while the sleeve is "
+            "held (constant engine torque, smooth Coulomb cone torque), so v is only the decaying response "
+            "to the ring-contact bump and to the cone's slow torque change. With the harmonic engine the "
+            f"second order ({h[4]:.0f} Nm amplitude at ~{2 * 182 / (2 * math.pi):.0f} Hz) drives the whole "
+            f"engine-to-final-drive block; sync2 on output shaft 2 follows it with {h[3]:.2f} rad/s "
+            f"({recept * 1e3:.2f} (rad/s)/kNm), while gear2 is decoupled by the slipping cone, so "
+            "nearly all of it appears in theta_gear2 - theta_sync2, below 300 Hz. That is a forced response "
+            "the paper itself describes: 'a low order frequency can be observed in the harmonic torque "
+            "model' (Section 6, Fig. 12 c) and 'the peaks indicated by arrow 1 indicate the frequency "
+            "responses introduced from engine forced vibration' (Fig. 14); its own Fig. 10 shows 'external "
+            "oscillations superimposed over the synchroniser response'. The paper's 'similar vibration "
+            "amplitudes' cannot be checked numerically (Fig. 12 is not in the text), and its mean-engine "
+            "run carries natural-frequency content 'much more dominant' than ours (Fig. 13: modes 8, 9, 11) "
+            "and content below 500 Hz it calls 'noise generated by numerical error'. Above 300 Hz, where "
+            f"the paper's comparison is about the modes, the two engines differ by {h[2] / m[2]:.1f}x, not "
+            f"{h[0] / m[0]:.0f}x. We therefore keep the model: the difference is the physical 2nd-order "
+            "forced response, not an artefact; we do not reproduce 'similar'.\n\n")
+
+
+def fitted_section(cfg, out):
+    """Issue 11, item 7: which comparisons are calibrations and which are predictions."""
+    sc, cone, hy = cfg.scenario, cfg.synchroniser.cone, cfg.hydraulics
+    out.write("## Fitted versus predicted\n\n")
+    out.write("Stated plainly: every comparison with Table 2 and the three timeline figures below are "
+              "calibrations (a parameter the paper does not give was chosen to reproduce them); the rest "
+              "are predictions of parameters set from physics or Table 1 alone.\n\n")
+    out.write("| paper figure | status | what was tuned (config/) | by |\n|---|---|---|---|\n")
+    out.write("| Table 2 frequencies, all 13 modes of both states | fitted | r3, r4, gamma_FD2, J_SH within Table 1's "
+              "rounding, the K_C2/K_S2 placement (powertrain.yaml) | `tools/fit_powertrain.py`: trimmed least "
+              "squares over the best 11 of 13 modes per state, so no mode is held out. Hold-out check "
+              "(`tools/fit_powertrain.py --fit-states open`, docs/POWERTRAIN.md): fitted on the open state "
+              "only, the closed state's 13 modes as predictions are 11 within 10 %, median 0.49 % |\n")
+    out.write("| Table 2 damping ratios (23 of 26 rows) | fitted | the eight damper coefficients except C_WC "
+              "(powertrain.yaml) | `tools/fit_damping.py`; the 3 crossing rows (open 6, 7; closed 7) are "
+              "left out and do not match |\n")
+    out.write(f"| ring release ~140 ms (Fig. 6) | calibrated | cone radius {cone.mean_radius_m * 1e3:g} mm and "
+              f"friction {cone.friction_dynamic:g} (synchroniser.yaml) | chosen by hand within typical ranges |\n")
+    out.write(f"| initial displacement < 5 ms (Fig. 6) | calibrated | orifice diameter "
+              f"{hy.orifice_diameter_m * 1e3:g} mm (hydraulics.yaml) | chosen by hand |\n")
+    out.write(f"| stick-slip at the shipped crank phase (Fig. 11) | calibrated | initial crank phase "
+              f"{math.degrees(sc.initial_crank_angle_rad):.0f} deg (scenario_paper.yaml) | chosen from the "
+              "sweep below |\n")
+    out.write("| 1788 Hz oscillation while indexing (Section 5.1) | predicted (its frequency is the fitted "
+              "mode 11; that it appears in the indexing transient is not tuned) | - | - |\n")
+    out.write("| stick-slip share over crank phases, harmonic vs mean engine | predicted | - | - |\n")
+    out.write("| ring-contact bump, second bump, engagement torque ('over 300 Nm', numerical in the paper) | "
+              "predicted from the contact stiffnesses (physics, synchroniser.yaml `contact`), not tuned to the paper | - | - |\n")
+    out.write("| relative vibration levels (Fig. 12) | predicted | - | - |\n\n")
 
 
 def with_steps(cfg, sub_input, sub, hyd):
@@ -203,19 +376,24 @@ def with_steps(cfg, sub_input, sub, hyd):
     return dataclasses.replace(cfg, hydraulics=dataclasses.replace(cfg.hydraulics, sub_step_s=hyd))
 
 
-def convergence_section(cfg, out):
+def convergence_section(cfg, out, m):
     out.write("## 4. Time-step convergence\n\n")
-    out.write(f"Every internal step halved together (plant sub-step in quiet phases with varying inputs, "
-              f"plant sub-step, hydraulic sub-step) at the default exchange step "
-              f"({cfg.scenario.exchange_step_s:g} s; section 6 varies that one); change of each "
-              "event time relative to the finer run. Target: below 1 % at the default steps.\n\n")
+    out.write("Every internal step halved together (plant sub-step in quiet phases, plant sub-step, "
+              f"hydraulic sub-step, which is also the force table's step) at the default exchange step "
+              f"({cfg.scenario.exchange_step_s:g} s; section 6 varies that one); change of each event time "
+              "and each peak relative to the next finer run. Targets: events < 0.5 % of their time, peaks "
+              "< 5 % (synchroniser torque < 2 %) from the default to the halved steps.\n\n")
     base = (cfg.scenario.plant_input_sub_step_s, cfg.scenario.plant_max_sub_step_s, cfg.hydraulics.sub_step_s)
     levels = [tuple(v * f for v in base) for f in (2.0, 1.0, 0.5, 0.25)]
     keys = [k for k in EVENT_KEYS if k != "solenoid_on_s"]
+    worst = {"event_change": 0.0, "sync_peak_change": 0.0, "ring_force_peak_change": 0.0,
+             "hub_force_peak_change": 0.0, "piston_peak_change": 0.0, "engagement_peak_change": 0.0}
+    peak_of = {"sync_peak_change": "peak_sync_torque_nm", "ring_force_peak_change": "peak_ring_contact_force_n",
+               "hub_force_peak_change": "peak_hub_contact_force_n", "piston_peak_change": "peak_piston_force_n",
+               "engagement_peak_change": "peak_engagement_torque_nm"}
     for engine in ("mean", "harmonic"):
-        ev = []
-        for lv in levels:
-            ev.append(events(simulate(with_steps(cfg, *lv), engine).series))
+        sums = [simulate(with_steps(cfg, *lv), engine).summary() for lv in levels]
+        ev = [sm["events"] for sm in sums]
         out.write(f"**{engine} engine**\n\n| steps (plant quiet / plant / hydraulic, s) | " +
                   " | ".join(keys) + " |\n|---|" + "---|" * len(keys) + "\n")
         for i, lv in enumerate(levels):
@@ -227,7 +405,28 @@ def convergence_section(cfg, out):
                 else:
                     cells.append(fmt_ms(t))
             out.write(f"| {lv[0]:.3g} / {lv[1]:.3g} / {lv[2]:.3g} | " + " | ".join(cells) + " |\n")
-        out.write("\n(ms; in brackets the change against the next finer row.)\n\n")
+        out.write("\n| steps | " + " | ".join(label for _k, label in PEAK_KEYS) + " |\n|---|" +
+                  "---|" * len(PEAK_KEYS) + "\n")
+        for i, lv in enumerate(levels):
+            cells = []
+            for k, _label in PEAK_KEYS:
+                v = sums[i][k]
+                if i + 1 < len(levels) and sums[i + 1][k]:
+                    cells.append(f"{v:.1f} ({(v - sums[i + 1][k]) / sums[i + 1][k] * 100:+.1f} %)")
+                else:
+                    cells.append(f"{v:.1f}")
+            out.write(f"| {lv[0]:.3g} / {lv[1]:.3g} / {lv[2]:.3g} | " + " | ".join(cells) + " |\n")
+        out.write("\n(events in ms; in brackets the change against the next finer row.)\n\n")
+        d, h = sums[1], sums[2]         # default and halved
+        for k in keys:
+            if d["events"][k] is None or h["events"][k] is None:
+                worst["event_change"] = math.inf
+            else:
+                worst["event_change"] = max(worst["event_change"],
+                                            abs(d["events"][k] - h["events"][k]) / h["events"][k])
+        for name, key in peak_of.items():
+            worst[name] = max(worst[name], abs(d[key] - h[key]) / abs(h[key]) if h[key] else math.inf)
+    m.update(worst)
 
 
 def coupling_section(cfg, out):
@@ -262,20 +461,33 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--stdout", action="store_true", help="print instead of writing docs/VALIDATION.md")
     ap.add_argument("--config", default=None, help="scenario file (default: the paper's)")
+    ap.add_argument("--check", action="store_true", help="exit 1 if a check does not hold")
     args = ap.parse_args(argv)
     cfg = load_config(args.config)
     out = io.StringIO()
     out.write("# Validation against the paper\n\n")
     out.write("Generated by `.venv/bin/python tools/validate.py`; rerun it after any change to `config/` or "
               "`dct_sim/physics/`. Paper: `../shared/reference/dct_synchroniser_paper.txt`.\n\n")
-    eigen_section(cfg, out)
+    m = {}
+    eigen_section(cfg, out, m)
     results = run_pair(cfg)
+    timeline_measurements(cfg, results, m)
     timeline_section(cfg, results, out)
     engines_section(results, out)
+    # the vibration bands reach above 300 Hz: rows 1e-4 s apart (1 ms rows alias above 500 Hz)
+    vibration_section(cfg, {n: simulate(cfg, n, WAVEFORM_EXCHANGE_S) for n in results}, out)
     crank_phase_section(cfg, out)
-    convergence_section(cfg, out)
+    fitted_section(cfg, out)
+    convergence_section(cfg, out, m)
     coupling_section(cfg, out)
+    checks_out = io.StringIO()
+    checks = checks_section(m, checks_out)
     text = out.getvalue()
+    marker = "## 2. Engagement timeline"
+    text = text.replace(marker, checks_out.getvalue() + marker, 1)
+    if args.check and not all(c.passed for c in checks):
+        print("validate: " + "; ".join(c.name for c in checks if not c.passed) + ": NOT HOLDING",
+              file=sys.stderr)
     if args.stdout:
         print(text)
     else:
@@ -285,7 +497,8 @@ def main(argv=None):
         tail = old[old.index(marker):] if marker in old else ""
         path.write_text(text + tail)
         print(f"wrote {path}")
+    return 1 if args.check and not all(c.passed for c in checks) else 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

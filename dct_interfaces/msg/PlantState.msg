@@ -38,15 +38,22 @@ float64 sleeve_force_n        # net axial force on the sleeve used by the chamfe
 float64 cone_torque_nm        # torque of the cone clutch on gear2 (eq. 4)
 float64 chamfer_torque_nm     # torque of the blocking/indexing chamfers (eq. 5), via the ring or hub
 float64 sync_torque_nm        # total synchroniser torque on gear2 (the reaction acts on sync2),
-                              # including the lockup impulse on the step of lockup
+                              # including the dog-flank contact torque while locked
 float64 slip_speed_rad_s      # gear2 speed - sync2 speed
 
 float64 engine_speed_rad_s    # = speed_rad_s[0], for consumers that need only the engine
 float64 engine_crank_angle_rad  # engine angle wrapped to [0, 4*pi)
 float64 vehicle_resistance_torque_nm  # eq. 9, at the wheels
-float64 lockup_impulse_nm     # on the step of lockup: |angular impulse of the merge| / step; else 0
-float64 step_peak_sync_torque_nm     # max |sync torque| over the internal sub-steps of the step that ended at t_k
-float64 step_peak_sleeve_force_n     # max axial sleeve force over the internal sub-steps of that step
+float64 lockup_impulse_nm     # on the merge step: |gear2 momentum jump at the merge| / step (not a torque; ~0); else 0
+# Maxima over the plant's internal sub-steps of the step that ended at t_k, each over the
+# sub-steps in the phase(s) named (dct_sim.physics.plant.STEP_PEAK_OUTPUTS; 0 if none)
+float64 step_peak_sync_torque_nm     # |cone + chamfer torque| on gear2, sleeve at the ring (blocking, unblocking)
+float64 step_peak_sleeve_force_n     # axial sleeve force (sleeve_force_n), every phase
+float64 step_peak_indexing_torque_nm    # |cone + gear-chamfer torque| on gear2 while indexing
+float64 step_peak_engagement_torque_nm  # |dog-flank contact torque| on gear2 (locked, in the free play)
+float64 step_peak_ring_contact_force_n  # ring-chamfer contact force on the sleeve (blocking, unblocking)
+float64 step_peak_hub_contact_force_n   # gear-chamfer contact force on the sleeve (indexing)
+float64 step_peak_piston_force_n        # actuator force applied to the sleeve (within the pressure bound)
 
 string[] dof_names
 float64[] angle_rad

@@ -156,7 +156,9 @@ def series_from_bag(path: str | os.PathLike, macro_step_s: float | None = None,
     speed_cols = [f"speed_{d}_rad_s" for d in names_open]
     has_impulse = hasattr(plant[0], "lockup_impulse_nm")
     has_events = hasattr(plant[0], "event_kinds")
+    has_peaks = hasattr(plant[0], "step_peak_piston_force_n")
     from dct_sim.cosim import EVENT_TIME_FIELDS, event_row, open_vector
+    from dct_sim.physics.plant import BLOCKING, INDEXING, LOCKED, STEP_PEAK_OUTPUTS, UNBLOCKING
     phase_before = plant[0].phase
     for k in range(n):
         ps, eo, ao, cmd = plant[k], engine[k], actuator[k], command[k]
@@ -178,13 +180,21 @@ def series_from_bag(path: str | os.PathLike, macro_step_s: float | None = None,
         # in-step events and peaks, reduced exactly as dct_sim.cosim.simulate does
         if has_events:
             times, kinds = list(ps.event_times_s), list(ps.event_kinds)
-            row["step_peak_sync_torque_nm"] = ps.step_peak_sync_torque_nm
-            row["step_peak_sleeve_force_n"] = ps.step_peak_sleeve_force_n
         else:         # an older bag: the phase/stuck changes seen at the step's end only
             times, kinds = _grid_events(k * h, plant[k - 1] if k else None, ps)
-            row["step_peak_sync_torque_nm"] = 0.0 if row["lockup_impulse_nm"] > 0 else \
-                abs(ps.sync_torque_nm)
+        if has_peaks:
+            for name in STEP_PEAK_OUTPUTS:
+                row[name] = getattr(ps, name)
+        else:         # an older bag: the step means, by the phase at the step's end
+            ring, hub = ps.phase in (BLOCKING, UNBLOCKING), ps.phase == INDEXING
+            sync = 0.0 if row["lockup_impulse_nm"] > 0 else abs(ps.sync_torque_nm)
+            row["step_peak_sync_torque_nm"] = sync if ring else 0.0
             row["step_peak_sleeve_force_n"] = ps.sleeve_force_n
+            row["step_peak_indexing_torque_nm"] = sync if hub else 0.0
+            row["step_peak_engagement_torque_nm"] = sync if ps.phase == LOCKED else 0.0
+            row["step_peak_ring_contact_force_n"] = ps.sleeve_force_n if ring else 0.0
+            row["step_peak_hub_contact_force_n"] = ps.sleeve_force_n if hub else 0.0
+            row["step_peak_piston_force_n"] = ao.piston_force_n
         fields = event_row(times, kinds, phase_before)
         for name, value in zip(EVENT_TIME_FIELDS + ("ring_breakaways",), fields):
             row[name] = value

@@ -29,8 +29,10 @@ def plant_state_fields(out, final: bool) -> tuple:
             out.sleeve_position_m, out.sleeve_velocity_m_s, out.sleeve_force_n,
             out.cone_torque_nm, out.chamfer_torque_nm, out.sync_torque_nm, out.slip_speed_rad_s,
             out.engine_speed_rad_s, out.engine_crank_angle_rad, out.vehicle_resistance_torque_nm,
-            out.lockup_impulse_nm, getattr(out, "step_peak_sync_torque_nm", abs(out.sync_torque_nm)),
-            getattr(out, "step_peak_sleeve_force_n", out.sleeve_force_n))
+            out.lockup_impulse_nm, out.step_peak_sync_torque_nm, out.step_peak_sleeve_force_n,
+            out.step_peak_indexing_torque_nm, out.step_peak_engagement_torque_nm,
+            out.step_peak_ring_contact_force_n, out.step_peak_hub_contact_force_n,
+            out.step_peak_piston_force_n)
 
 
 _NO_EVENTS = np.zeros(0)
