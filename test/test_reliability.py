@@ -30,7 +30,8 @@ import yaml
 from bag_check import DATA_TOPICS, STATE_DONE, STATE_FAILED, STATE_RUNNING, nonfinite_messages, \
     read_bag
 from conftest import REPO, VENV_BIN, no_traceback
-from test_nodes_support import node_argv, start_node, start_recorder, wait_until
+from test_nodes_support import alive as _alive, children_of as _kids, node_argv, start_node, \
+    start_recorder, wait_until
 
 pytest.importorskip("dct_interfaces.msg", reason="dct_interfaces not built (run ./setup.sh)")
 
@@ -40,28 +41,8 @@ SOAK = str(REPO / "config" / "scenario_soak.yaml")     # a 10 s run: long enough
 
 # ----------------------------------------------------------------------------- helpers
 
-def _kids(pid: int) -> dict[int, str]:
-    """Children of ``pid``: pid -> command line."""
-    out = {}
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            stat = (entry / "stat").read_text()
-            cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-        except OSError:
-            continue
-        if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
-            out[int(entry.name)] = cmd
-    return out
 
 
-def _alive(pid: int) -> bool:
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
 def _node_pid(run_pid: int, name: str) -> int:

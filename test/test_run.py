@@ -14,7 +14,11 @@ import pytest
 from conftest import VENV_BIN, no_traceback
 from dct_sim.config import load_config
 from dct_sim.cosim import simulate
-from test_nodes_support import wait_until
+from test_nodes_support import alive as _alive, children_of, wait_until
+
+
+def _children_of(pid: int) -> list[int]:
+    return list(children_of(pid))
 
 pytest.importorskip("dct_interfaces.msg", reason="dct_interfaces not built (run ./setup.sh)")
 
@@ -66,25 +70,8 @@ def test_run_refuses_existing_bag(procs, tmp_path):
     assert len(lines) == 1 and "already exists" in lines[0]
 
 
-def _children_of(pid: int) -> list[int]:
-    kids = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                stat = (entry / "stat").read_text()
-            except OSError:
-                continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
-                kids.append(int(entry.name))
-    return kids
 
 
-def _alive(pid: int) -> bool:
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
 @pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from conftest import REPO, VENV_BIN, no_traceback
-from test_nodes_support import wait_until
+from test_nodes_support import alive as _alive, children_of as _kids, wait_until
 
 pytest.importorskip("dct_interfaces.msg", reason="dct_interfaces not built (run ./setup.sh)")
 
@@ -21,25 +21,8 @@ DCT_SIM = str(VENV_BIN / "dct-sim")
 SOAK = str(REPO / "config" / "scenario_soak.yaml")
 
 
-def _kids(pid: int) -> dict[int, str]:
-    out = {}
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                stat = (entry / "stat").read_text()
-                cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-            except OSError:
-                continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
-                out[int(entry.name)] = cmd
-    return out
 
 
-def _alive(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 def _started(run) -> bool:

@@ -59,25 +59,16 @@ class ActuatorNode(LockstepNode):
             return None
         return super().value_problem(topic, fields)
 
-    def _on_raw(self, topic: str, data, info=None) -> None:
+    def free_input(self, topic: str, fields: tuple) -> bool:
+        """A free-running TCU's command (``run_id`` 0): the latest counts; stamps never go back."""
         if topic != self._cmd_topic:
-            return super()._on_raw(topic, data, info)
-        c = self._decoders[topic][0]
-        try:
-            fields = c.decode_fixed(data)
-        except ValueError as err:
-            self.reject(topic, f"malformed message ({err})")
-            return
-        if fields[1] != 0:
-            return super()._on_raw(topic, data, info)   # a lockstep command (run_id, step)
-        why = self.value_problem(topic, fields)
-        if why is None and self.latest_command is not None and fields[0] < self.latest_command[0]:
-            why = (f"stamp {fields[0] * 1e-9:.9g} s goes backwards "
-                   f"(latest command {self.latest_command[0] * 1e-9:.9g} s)")
-        if why is not None:
-            self.reject(topic, why)
-            return
+            return False
+        if self.latest_command is not None and fields[0] < self.latest_command[0]:
+            self.reject(topic, f"stamp {fields[0] * 1e-9:.9g} s goes backwards "
+                        f"(latest command {self.latest_command[0] * 1e-9:.9g} s)")
+            return True
         self.latest_command = fields
+        return True
 
     def compute(self, k: int, inputs: dict) -> bool:
         ps = inputs[self._plant_topic][0]

@@ -411,18 +411,32 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
             return
         handler(msg, self.P.guid_prefix(info))
 
-    def _on_raw(self, topic: str, data, info=None) -> None:
-        c = self._decoders[topic][0]
+    def _decoded(self, topic: str, data) -> tuple | None:
+        """The fixed fields of an input, or None when it is malformed or its values are bad
+        (then rejected: counted and warned about)."""
         try:
-            fields = c.decode_fixed(data)
+            fields = self._decoders[topic][0].decode_fixed(data)
         except ValueError as err:
             self.reject(topic, f"malformed message ({err})")
-            return
+            return None
         why = self.value_problem(topic, fields)
         if why is not None:
             self.reject(topic, why)
+            return None
+        return fields
+
+    def free_input(self, topic: str, fields: tuple) -> bool:
+        """A valid message outside the lockstep (``run_id`` 0): True if the node takes it (the
+        actuator: a free-running TCU's command); default: no (it is rejected as no run's)."""
+        return False
+
+    def _on_raw(self, topic: str, data, info=None) -> None:
+        fields = self._decoded(topic, data)
+        if fields is None:
             return
         _, run_id, step = fields[0], fields[1], fields[2]
+        if run_id == 0 and self.free_input(topic, fields):
+            return
         prefix = self.P.guid_prefix(info)
         if self.running and run_id == self.run_id:
             if prefix != self._producers.get(topic, prefix if not self._producers else None):
