@@ -35,7 +35,7 @@ from dct_sim.cli import UserError  # noqa: E402
 PARTICIPANTS = ("engine", "actuator", "plant", "tcu", "recorder")
 STOP_GRACE_S = 2.0
 FIFO_NODES = ("engine", "actuator", "plant", "tcu", "sim_clock")
-MASTER_SILENCE_S = 4.0          # sim_clock publishes its status every 0.5 s
+MASTER_SILENCE_S = 5.0          # sim_clock publishes its status every 0.5 s
 DEAD_GRACE_S = 3.0              # a child exited: sim_clock (watching its pid) ends the run
 PHASES = ("neutral", "detent", "free_fly_ring", "blocking", "unblocking", "free_fly_hub",
           "indexing", "locked")
@@ -414,6 +414,8 @@ def run(args) -> int:
                 break
             now = time.monotonic()
             hung = watcher.master_silent(now)
+            if hung is not None and nodes.final_reason():
+                hung = None                          # it has said its last word: it is ending
             if hung is not None:
                 failure = (f"sim_clock (no run status for {hung:.1f} s although its process "
                            "lives: it hangs or was stopped)")
