@@ -6,7 +6,7 @@ and a private ``ROS_DOMAIN_ID`` unless ROS_DOMAIN_ID is set; shows progress from
 /dct/run/status; when sim_clock ends, waits for the recorder to close the bag, stops the other
 nodes, prints the engagement summary (``dct_sim.reference.format_summary``) and writes it with
 ``--summary-json`` in the format of ``dct-sim reference``'s summary.json
-(``dct_sim.cosim.summarise`` of ``dct_sim.bags.series.series_from_bag``).
+(``dct_sim.bags.summary.bag_summary``, the code path of ``dct-sim summary BAG``).
 
 Exit codes: 0 done (and lockup reached), 1 a node failed or no lockup, 2 bad arguments,
 configuration or output path (refused before any node starts), 3 numerical failure (a node's
@@ -351,7 +351,6 @@ def _remove_bag(out: Path) -> None:
 
 
 def _report(args, nodes, codes, status, out, engine, h, wall, summary_path, log_dir) -> int:
-    from dct_sim.cosim import summarise
     from dct_sim.reference import format_summary
     failed = {n: c for n, c in codes.items() if c != 0}
     if failed or codes.get("sim_clock") is None:
@@ -380,13 +379,12 @@ def _report(args, nodes, codes, status, out, engine, h, wall, summary_path, log_
             if tail:
                 print(f"  last lines of {n} ({nodes.logs[n]}):\n{tail}", file=sys.stderr)
         return 3 if numerical else 1
-    from dct_sim.bags.series import SeriesError, series_from_bag
+    from dct_sim.bags.summary import SummaryError, bag_summary   # as `dct-sim summary BAG`
     try:
-        series = series_from_bag(out, macro_step_s=h,
-                                 run_id=status.run_id if status is not None else None)
-    except (SeriesError, OSError) as err:
+        summary = bag_summary(out, macro_step_s=h, engine=engine, wall_time_s=wall,
+                              run_id=status.run_id if status is not None else None).summary
+    except SummaryError as err:
         raise UserError(f"cannot read the recorded bag: {err}", code=1) from None
-    summary = summarise(series, engine, h, wall)
     print(format_summary(summary))
     if args.realtime and status is not None:
         print(f"  real-time overruns     {status.overruns}")

@@ -11,6 +11,9 @@ step, filled exactly as ``dct_sim.cosim.simulate`` fills its rows (the DOF vecto
 header stamps: the integer nanoseconds of one step, / 1e9), which is how the masters compute
 t_k. A step that lacks one of the four messages ends the series there (a bag cut short).
 ``lockup_impulse_nm`` comes from PlantState when the message has that field, else it is 0.
+A TCU outside the lockstep sends its commands with run_id 0 (docs/TCU_CONTRACT.md): then
+``engage_command`` of step k is the latest such command recorded before ActuatorOutput(k)
+(the actuator uses the latest it received), and False before the first one or with no TCU.
 ROS-free (decodes with mcap_ros2 from the schemas in the bag).
 """
 from __future__ import annotations
@@ -59,13 +62,34 @@ def read_run(path: str | os.PathLike, run_id: int | None = None,
     skipped = 0
     early: dict[tuple, bool] = {}        # (run, topic, step) held by a message recorded early
     clock_step = None                    # step of the last /clock recorded (macro step known)
-    want = _TOPICS + ((T.CLOCK,) if macro_step_s is not None else ())
-    for bag_msg, msg in reader.decoded(want):
+    free_commands: list[tuple[int, object]] = []   # (file position, command) of run_id 0
+    position: dict[tuple, int] = {}      # (run, step) -> file position of its ActuatorOutput
+    statuses: dict[int, object] = {}     # run -> its last RunStatus
+    running_ns: dict[int, int] = {}      # run -> wall time of its first RUNNING status
+    ended_ns: dict[int, int] = {}        # run -> wall time of its DONE/FAILED status
+    want = _TOPICS + (T.RUN_STATUS,) + ((T.CLOCK,) if macro_step_s is not None else ())
+    for index, (bag_msg, msg) in enumerate(reader.decoded(want)):
         topic = bag_msg.topic
         if topic == T.CLOCK:
             c = msg.clock
             clock_step = round((int(c.sec) * 1_000_000_000 + int(c.nanosec)) * 1e-9
                                / macro_step_s)
+            continue
+        if topic == T.RUN_STATUS:
+            run = int(msg.run_id)
+            statuses[run] = msg
+            if bag_msg.publish_time_ns != bag_msg.log_time_ns:   # sim_clock's send time (wall)
+                if int(msg.state) == 1 and run not in running_ns:           # STATE_RUNNING
+                    running_ns[run] = int(bag_msg.publish_time_ns)
+                elif int(msg.state) in (2, 3) and run not in ended_ns:      # DONE, FAILED
+                    ended_ns[run] = int(bag_msg.publish_time_ns)
+            continue
+        if topic == T.TCU_COMMAND and int(msg.run_id) == 0:
+            # a TCU outside the lockstep: the actuator takes the latest one it received
+            if value_problem(topic, msg) is None:
+                free_commands.append((index, msg))
+            else:
+                skipped += 1
             continue
         step = int(msg.step)
         if value_problem(topic, msg) is not None or (
@@ -75,6 +99,9 @@ def read_run(path: str | os.PathLike, run_id: int | None = None,
         in_step = clock_step is None or step - clock_step <= 1   # not recorded too early
         per_topic = by_run.setdefault(int(msg.run_id), {t: {} for t in _TOPICS})
         held = per_topic[topic].get(step)
+        if held is None or (early.get((int(msg.run_id), topic, step)) and in_step):
+            if topic == T.ACTUATOR_OUTPUT:
+                position[(int(msg.run_id), step)] = index
         if held is None:
             per_topic[topic][step] = msg          # the first one wins...
             if not in_step:
@@ -85,6 +112,7 @@ def read_run(path: str | os.PathLike, run_id: int | None = None,
             skipped += 1
         else:
             skipped += 1
+    by_run.pop(0, None)                  # run id 0 is no run (free-running commands only)
     if not by_run:
         raise SeriesError(f"{path}: no PlantState/EngineOutput/ActuatorOutput/ActuatorCommand "
                           "messages in the bag")
@@ -95,7 +123,28 @@ def read_run(path: str | os.PathLike, run_id: int | None = None,
     if run_id not in by_run:
         raise SeriesError(f"{path}: no run {run_id} in the bag (runs: {runs})")
     return {"run_id": run_id, "steps": by_run[run_id], "runs": runs,
-            "truncated": reader.truncated, "skipped": skipped}
+            "truncated": reader.truncated, "skipped": skipped,
+            "truncation_reason": reader.truncation_reason, "metadata": reader.metadata,
+            "free_commands": free_commands, "status": statuses.get(run_id),
+            "position": {k: i for (r, k), i in position.items() if r == run_id},
+            "wall_time_s": (ended_ns[run_id] - running_ns[run_id]) * 1e-9
+            if run_id in running_ns and run_id in ended_ns else None}
+
+
+def _latest_free_commands(run: dict, steps: int) -> dict[int, object]:
+    """Step -> the run_id-0 command in force for it: the latest one recorded before the
+    step's ActuatorOutput (the actuator uses the latest command it received)."""
+    free, position = run["free_commands"], run["position"]
+    out, i, latest = {}, 0, None
+    for k in range(steps):
+        if k not in position:
+            break
+        while i < len(free) and free[i][0] < position[k]:
+            latest = free[i][1]
+            i += 1
+        if latest is not None:
+            out[k] = latest
+    return out
 
 
 def macro_step_from_stamps(plant_steps: dict) -> float:
@@ -114,11 +163,16 @@ def series_from_bag(path: str | os.PathLike, macro_step_s: float | None = None,
     run = read_run(path, run_id, macro_step_s)
     steps = run["steps"]
     plant, engine, actuator, command = (steps[t] for t in _TOPICS)
+    # the TCU: a lockstep participant (commands of the run), free-running (run_id 0) or none
+    tcu = "lockstep" if command else "free-running" if run["free_commands"] else "none"
     n = 0
-    while n in plant and n in engine and n in actuator and n in command:
+    while n in plant and n in engine and n in actuator and (n in command or tcu != "lockstep"):
         n += 1
+    if tcu != "lockstep":
+        command = _latest_free_commands(run, n)
     if n == 0:
-        missing = [t for t in _TOPICS if 0 not in steps[t]]
+        missing = [t for t in _TOPICS if 0 not in steps[t] and (t != T.TCU_COMMAND or
+                                                                tcu == "lockstep")]
         raise SeriesError(f"{path}: step 0 of run {run['run_id']} incomplete "
                           f"(missing {', '.join(missing)})")
     h = macro_step_s if macro_step_s is not None else macro_step_from_stamps(
@@ -130,7 +184,7 @@ def series_from_bag(path: str | os.PathLike, macro_step_s: float | None = None,
     has_impulse = hasattr(plant[0], "lockup_impulse_nm")
     from dct_sim.cosim import open_vector
     for k in range(n):
-        ps, eo, ao, cmd = plant[k], engine[k], actuator[k], command[k]
+        ps, eo, ao, cmd = plant[k], engine[k], actuator[k], command.get(k)
         row = series[k]
         row["step"], row["time_s"], row["phase"] = k, k * h, ps.phase
         for name in _PLANT_SCALARS:
@@ -140,7 +194,7 @@ def series_from_bag(path: str | os.PathLike, macro_step_s: float | None = None,
         row["engine_torque_nm"] = eo.torque_nm
         for name in _ACTUATOR_SCALARS:
             row[name] = getattr(ao, name)
-        row["engage_command"] = cmd.engage_solenoid_on
+        row["engage_command"] = cmd.engage_solenoid_on if cmd is not None else False
         q = open_vector(np.asarray(ps.angle_rad, dtype=float), bool(ps.locked))
         w = open_vector(np.asarray(ps.speed_rad_s, dtype=float), bool(ps.locked))
         for i in range(len(names_open)):
@@ -150,7 +204,7 @@ def series_from_bag(path: str | os.PathLike, macro_step_s: float | None = None,
         return series
     info = {"run_id": run["run_id"], "engine": ENGINE_NAMES.get(int(engine[0].model), "?"),
             "macro_step_s": h, "steps": n, "truncated": run["truncated"],
-            "runs": run["runs"]}
+            "runs": run["runs"], "tcu": tcu, "read": run}
     return series, info
 
 

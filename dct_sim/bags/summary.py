@@ -1,0 +1,120 @@
+"""The engagement summary of a recorded run: one function for ``dct-sim summary`` and
+``dct-sim run``, so the two cannot drift.
+
+:func:`bag_summary` reads the run (``dct_sim.bags.series.series_from_bag``: lockstep, or with a
+free-running TCU whose commands carry run_id 0) and returns ``dct_sim.cosim.summarise`` of it,
+the schema of ``dct-sim run --summary-json`` and ``dct-sim reference``'s summary.json. A bag
+that is not whole adds two keys: ``"complete": false`` and ``"incomplete"``, the list of what
+is missing, e.g. the recorder was killed (metadata.yaml still says the recording is in
+progress; the file ends without its summary section, only its complete chunks are read), the
+run did not end (its last RunStatus is not DONE), or a step lacks a message (the series stops
+there). A whole bag has neither key.
+
+``wall_time_s``: given by the caller (``dct-sim run`` measures it), else from the run's
+RunStatus messages as ``dct-sim run`` measures it: the send time (MCAP publish_time, the
+publisher's wall clock) of the DONE/FAILED status minus that of the first RUNNING one; None
+when the bag has no such times (another recorder, or the run's end was not recorded).
+ROS-free.
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+
+from dct_sim.bags.reader import BagReadError
+from dct_sim.bags.series import SeriesError, series_from_bag
+
+STATE_NAMES = {0: "WAITING", 1: "RUNNING", 2: "DONE", 3: "FAILED"}
+STATE_DONE = 2
+
+
+class SummaryError(Exception):
+    """No summary can be had from this path (one line for the user)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class BagSummary:
+    summary: dict            # summarise(...) [+ complete: false, incomplete: [...]]
+    run_id: int
+    tcu: str                 # "lockstep", "free-running" or "none"
+    steps: int               # steps in the series
+    problems: tuple[str, ...]
+
+    @property
+    def complete(self) -> bool:
+        return not self.problems
+
+
+def bag_summary(path: str | os.PathLike, macro_step_s: float | None = None,
+                run_id: int | None = None, engine: str | None = None,
+                wall_time_s: float | None = None) -> BagSummary:
+    """The summary of run ``run_id`` (default: the last complete one) of the bag at ``path``."""
+    from dct_sim.cosim import summarise
+    try:
+        if macro_step_s is None:
+            # the step from the stamps, then a second read that applies the same stamp checks
+            # as a reader that knows it (dct-sim run)
+            _s, first = series_from_bag(path, run_id=run_id, with_info=True)
+            macro_step_s, run_id = first["macro_step_s"], first["run_id"]
+        series, info = series_from_bag(path, macro_step_s=macro_step_s, run_id=run_id,
+                                       with_info=True)
+    except (SeriesError, BagReadError) as err:
+        raise SummaryError(str(err)) from None
+    except OSError as err:
+        raise SummaryError(f"{path}: {err.strerror or err}") from None
+    except Exception as err:   # noqa: BLE001  (a foreign or damaged file: one line, no traceback)
+        raise SummaryError(f"{path}: not a readable rosbag2 MCAP bag of dct_sim "
+                           f"({type(err).__name__}: {err})") from None
+    read = info["read"]
+    problems = _problems(read, info["steps"])
+    if wall_time_s is None:
+        wall_time_s = read["wall_time_s"]
+    summary = summarise(series, engine or info["engine"], macro_step_s, wall_time_s)
+    if problems:
+        summary["complete"] = False
+        summary["incomplete"] = list(problems)
+    return BagSummary(summary, info["run_id"], info["tcu"], info["steps"], tuple(problems))
+
+
+def _problems(read: dict, steps: int) -> list[str]:
+    out = []
+    meta = read["metadata"]
+    recording = (meta.custom_data.get("recording", "") if meta is not None else "")
+    if recording:
+        out.append(f"metadata.yaml says the recording was {recording.split(':')[0]} "
+                   "(the recorder did not close the bag)")
+    if read["truncated"]:
+        out.append(f"the file is cut short ({read['truncation_reason']}): only its complete "
+                   "chunks were read")
+    status = read["status"]
+    if status is not None and int(status.state) != STATE_DONE:
+        state = STATE_NAMES.get(int(status.state), str(status.state))
+        out.append(f"the run did not end: its last recorded status is {state} at step "
+                   f"{status.step}" + (f" ({status.reason})" if status.reason else ""))
+    last_plant = max(read["steps"][_plant_topic()], default=-1)
+    if last_plant >= steps:
+        out.append(f"steps {steps}..{last_plant} lack a message: the series ends at step "
+                   f"{steps - 1}")
+    return out                        # (no RunStatus at all: another recorder; not a problem)
+
+
+def _plant_topic() -> str:
+    from dct_sim import topics as T
+    return T.PLANT_STATE
+
+
+def format_text(result: BagSummary, path) -> str:
+    """The lines ``dct-sim run`` prints, then the bag's run, TCU and completeness."""
+    from dct_sim.reference import format_summary
+    s = dict(result.summary)
+    unknown_wall = s.get("wall_time_s") is None
+    if unknown_wall:
+        s["wall_time_s"] = float("nan")
+    text = format_summary(s)
+    if unknown_wall:
+        text = text.replace("in nan s wall", "(wall time not recorded)")
+    text += (f"\n  bag                    {path}, run {result.run_id}, {result.steps} steps, "
+             f"TCU {result.tcu}")
+    if result.problems:
+        text += "\n  INCOMPLETE             " + "; ".join(result.problems)
+    return text
