@@ -66,7 +66,7 @@ def read_run(path: str | os.PathLike, run_id: int | None = None,
     position: dict[tuple, int] = {}      # (run, step) -> file position of its ActuatorOutput
     statuses: dict[int, object] = {}     # run -> its last RunStatus
     running_ns: dict[int, int] = {}      # run -> wall time of its first RUNNING status
-    ended_ns: dict[int, int] = {}        # run -> wall time of its DONE/FAILED status
+    ended_ns: dict[int, int] = {}        # run -> wall time of its last status that has one
     want = _TOPICS + (T.RUN_STATUS,) + ((T.CLOCK,) if macro_step_s is not None else ())
     for index, (bag_msg, msg) in enumerate(reader.decoded(want)):
         topic = bag_msg.topic
@@ -81,7 +81,7 @@ def read_run(path: str | os.PathLike, run_id: int | None = None,
             if bag_msg.publish_time_ns != bag_msg.log_time_ns:   # sim_clock's send time (wall)
                 if int(msg.state) == 1 and run not in running_ns:           # STATE_RUNNING
                     running_ns[run] = int(bag_msg.publish_time_ns)
-                elif int(msg.state) in (2, 3) and run not in ended_ns:      # DONE, FAILED
+                if int(msg.state) >= 1:                     # RUNNING, DONE, FAILED
                     ended_ns[run] = int(bag_msg.publish_time_ns)
             continue
         if topic == T.TCU_COMMAND and int(msg.run_id) == 0:

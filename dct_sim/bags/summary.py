@@ -10,10 +10,11 @@ progress; the file ends without its summary section, only its complete chunks ar
 run did not end (its last RunStatus is not DONE), or a step lacks a message (the series stops
 there). A whole bag has neither key.
 
-``wall_time_s``: given by the caller (``dct-sim run`` measures it), else from the run's
-RunStatus messages as ``dct-sim run`` measures it: the send time (MCAP publish_time, the
-publisher's wall clock) of the DONE/FAILED status minus that of the first RUNNING one; None
-when the bag has no such times (another recorder, or the run's end was not recorded).
+``wall_time_s``: given by the caller (``dct-sim run`` measures it), else an estimate from the
+run's RunStatus messages: the last wall-clock send time recorded (MCAP publish_time, when the
+middleware gave the recorder one) minus that of the first RUNNING status. sim_clock sends a
+status at least every 0.5 s while running, so the estimate can be short by up to 0.5 s; None
+when the bag has no such times (another recorder).
 ROS-free.
 """
 from __future__ import annotations
