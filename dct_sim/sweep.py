@@ -58,6 +58,8 @@ def run(args) -> int:
         if args.workers is not None and args.scheduler:
             raise StudyError("--workers and --scheduler: give one (the cluster has its workers)")
         out = Path(args.out)
+        output.check(out, study, args.force)
+        client = execute.connect(args.scheduler) if args.scheduler else None
         output.prepare(out, study, args.force)
     except StudyError as err:
         raise UserError(str(err)) from None
@@ -74,7 +76,7 @@ def run(args) -> int:
     if todo:
         if args.scheduler:
             results = execute.run_dask(todo, study.config_path, study.engine, study.macro_step_s,
-                                       args.scheduler, study.digest())
+                                       client, study.digest())
         else:
             results = execute.run_local(todo, study.config_path, study.engine,
                                         study.macro_step_s,
@@ -106,6 +108,8 @@ def run(args) -> int:
             close = getattr(results, "close", None)
             if close is not None:
                 close()
+    if client is not None:
+        client.close()
     wall = time.perf_counter() - t0
     rows = list(done.values())
     written = output.write_results(out, study, rows, plots=not args.no_plots)

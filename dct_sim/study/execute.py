@@ -44,24 +44,27 @@ def run_local(points: list[dict], config_path: str, engine, macro_step_s, worker
         pool.shutdown(wait=True, cancel_futures=True)
 
 
-def connect(address: str, timeout_s: float = 10.0):
+def connect(address: str, timeout_s: float = 5.0):
     """A ``distributed.Client`` of the scheduler at ``address``, or one StudyError line."""
     import logging
     from distributed import Client
     logging.getLogger("distributed").setLevel(logging.ERROR)   # no connection-retry chatter
     try:
-        return Client(address, timeout=timeout_s, set_as_default=False)
+        return Client(address, timeout=timeout_s)
     except (OSError, TimeoutError, ValueError) as err:
         raise StudyError(f"--scheduler {address}: cannot connect to a Dask scheduler "
                          f"({type(err).__name__}: {str(err).splitlines()[0] if str(err) else 'no answer'})"
                          ) from None
 
 
-def run_dask(points: list[dict], config_path: str, engine, macro_step_s, address: str,
+def run_dask(points: list[dict], config_path: str, engine, macro_step_s, client,
              study_digest: str) -> Iterator[tuple[dict, dict | None]]:
-    """Every point a task on the cluster; the workers must import this dct_sim."""
+    """Every point a task on the cluster of ``client`` (a scheduler address or a
+    ``distributed.Client``, closed at the end); the workers must import this dct_sim."""
     from distributed import as_completed
-    client = connect(address)
+    if isinstance(client, str):
+        client = connect(client)
+    address = client.scheduler.address
     try:
         if not client.scheduler_info().get("workers"):
             client.wait_for_workers(1, timeout=30)

@@ -27,7 +27,12 @@ OURS = {STUDY_FILE, ROWS_FILE, CSV_FILE, PARQUET_FILE, PLOTS_DIR}
 NOT_FIGURES = {"engine", "macro_step_s"}      # summary keys that are settings, not results
 
 
-def prepare(out: Path, study: Study, force: bool) -> None:
+def check(out: Path, study: Study, force: bool) -> None:
+    """Refuse an ``out`` that :func:`prepare` would refuse, changing nothing."""
+    prepare(out, study, force, dry_run=True)
+
+
+def prepare(out: Path, study: Study, force: bool, dry_run: bool = False) -> None:
     """Create ``out`` for ``study``, or check that it holds the same study (resume)."""
     if out.exists() and not out.is_dir():
         raise StudyError(f"--out {out}: exists and is not a directory")
@@ -46,12 +51,16 @@ def prepare(out: Path, study: Study, force: bool) -> None:
                 what = _changed(old, record)
                 raise StudyError(f"--out {out}: holds a different study ({what}); rerun with "
                                  "--force to replace its results, or choose another --out")
+            if dry_run:
+                return
             for name in OURS:
                 p = out / name
                 if p.is_dir():
                     shutil.rmtree(p)
                 elif p.exists():
                     p.unlink()
+    if dry_run:
+        return
     out.mkdir(parents=True, exist_ok=True)
     if not (out / STUDY_FILE).exists():
         (out / STUDY_FILE).write_text(json.dumps(record, indent=2) + "\n")
