@@ -149,10 +149,10 @@ def test_sweep_local_resume_and_changed_study(tmp_path):
     assert all((out / "plots" / x).stat().st_size > 5000 for x in plots)
 
     # resume: a rerun runs nothing; a study cut short (lines lost, one cut mid-line) runs the rest
-    assert "0 to run" in sweep(*STUDY, "--out", out, "--quiet").stderr
+    assert "0 to run" in sweep(*STUDY, "--out", out, "--quiet", "--no-plots").stderr
     lines = (out / "rows.jsonl").read_text().splitlines()
     (out / "rows.jsonl").write_text("\n".join(lines[:5]) + "\n" + lines[5][:20])
-    p = sweep(*STUDY, "--out", out, "--quiet")
+    p = sweep(*STUDY, "--out", out, "--quiet", "--no-plots")
     assert f"{N_POINTS - 5} to run" in p.stderr and "5 already done" in p.stderr
     assert p.stderr.count("\n") == 1                                       # --quiet: no bar
     _check_results(out)
@@ -162,7 +162,7 @@ def test_sweep_local_resume_and_changed_study(tmp_path):
     p = sweep(*other, "--out", out, check=False)
     assert p.returncode == 2 and p.stderr.count("\n") == 1 and "different study" in p.stderr
     assert "changed: parameters" in p.stderr
-    sweep(*other, "--out", out, "--force", "--quiet")
+    sweep(*other, "--out", out, "--force", "--quiet", "--no-plots")
     assert len((out / "rows.jsonl").read_text().splitlines()) == 4
 
 

@@ -193,7 +193,8 @@ def write_plots(out: Path, study: Study, rows: list[dict], cols: list[str]) -> l
             ax.set_visible(False)
         fig.suptitle(f"{len(ok)} points" + (f" ({n_failed} failed, not shown)" if n_failed else ""),
                      fontsize=9)
-        fig.tight_layout()
+        fig.subplots_adjust(left=0.06, right=0.98, bottom=0.08, top=0.92, hspace=0.7,
+                            wspace=0.3)                  # (tight_layout: seconds per figure)
         path = out / PLOTS_DIR / f"{key}.png"
         fig.savefig(path, dpi=80)
         plt.close(fig)
