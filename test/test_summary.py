@@ -83,6 +83,43 @@ def test_summary_of_a_bag_cut_short(lockstep_run, tmp_path):
     assert "INCOMPLETE" in summary(cut).stdout
 
 
+def test_summary_of_a_bag_whose_recorder_was_killed(procs, tmp_path):
+    """The real thing: the recorder SIGKILLed mid-run (metadata.yaml still says the recording
+    is in progress, the file has no summary section): the steps on disk are summarised."""
+    import os
+    import signal
+    from conftest import wait_for
+    from dct_sim.bags.metadata import BagMetadata
+    from test_reliability import _node_pid
+    out = tmp_path / "killed"
+    run = procs.start([DCT_SIM, "run", "--out", str(out), "--quiet"], name="dct-sim-run")
+
+    def chunk_on_disk():                 # the recorder rewrites metadata.yaml per chunk
+        try:
+            meta = BagMetadata.load(out)
+        except Exception:                # noqa: BLE001  (not there yet, or being rewritten)
+            return False
+        return meta.message_count > 0 and "recording" in meta.custom_data
+    assert wait_for(chunk_on_disk, 90), run.describe()
+    os.killpg(_node_pid(run.pid, "recorder"), signal.SIGKILL)
+    assert run.wait(30) == 1, run.describe()
+    p = summary(out, "--json")
+    got = json.loads(p.stdout)
+    assert got["complete"] is False
+    assert any("recording was in progress" in why for why in got["incomplete"]), got
+    assert len([x for x in p.stderr.splitlines() if x.strip()]) == 1
+    from dct_sim.bags.series import series_from_bag
+    from dct_sim.config import load_config
+    from dct_sim.cosim import simulate, summarise
+    config = load_config()
+    h = config.scenario.macro_step_s
+    n = len(series_from_bag(out, macro_step_s=h))
+    full = simulate(config).series
+    assert 0 < n < len(full)
+    ref = json.loads(json.dumps(summarise(full[:n], "mean", h, 0.0)))
+    assert got["events"] == ref["events"] and got["sim_time_s"] == ref["sim_time_s"]
+
+
 def test_summary_of_a_bag_with_a_free_running_tcu(procs, tmp_path):
     script = tmp_path / "foreign_tcu.py"
     script.write_text(FOREIGN_TCU)
