@@ -78,6 +78,8 @@ def test_study_file_and_command_line(tmp_path):
     assert [p.key for p in study.params] == ["scenario.throttle",
                                              "synchroniser.cone.oil_viscosity_pa_s"]
     assert len(points(study)) == 2 and study.seed == 3
+    with pytest.raises(StudyError, match="swept and also fixed"):
+        make_study(["scenario.engine_model=mean,harmonic"], engine="mean")
     for bad, why in ((["scenario.throtle=0.2"], "did you mean scenario.throttle"),
                      (["engine.mean_map.torque_nm.0=1"], "is a list"),
                      (["nope.key=1"], "no such configuration key"),

@@ -269,6 +269,9 @@ def make_study(assignments: list[str] = (), study_file: str | None = None,
     if h is not None and (isinstance(h, bool) or not isinstance(h, (int, float))
                           or not 0 < h <= 1e-2):
         raise StudyError(f"macro step {h!r}: expected a step in (0, 0.01] s")
+    for fixed, key in ((engine, "scenario.engine_model"), (h, "scenario.macro_step_s")):
+        if fixed is not None and key in specs:
+            raise StudyError(f"{key} is swept and also fixed ({fixed}): give one of the two")
     seed = seed if seed is not None else data.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise StudyError(f"seed {seed!r}: expected a whole number >= 0")
