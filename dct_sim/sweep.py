@@ -41,6 +41,8 @@ def add_arguments(parser) -> None:
                         help="local worker processes (default: the number of cores)")
     parser.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                         help="run on this Dask distributed scheduler instead of local processes")
+    parser.add_argument("--connect-timeout", type=float, default=5.0, metavar="S",
+                        help="seconds to wait for the Dask scheduler to answer (default 5)")
     parser.add_argument("--force", action="store_true",
                         help="replace the results of a different study in --out")
     parser.add_argument("--no-plots", action="store_true", help="write the tables only")
@@ -59,7 +61,9 @@ def run(args) -> int:
             raise StudyError("--workers and --scheduler: give one (the cluster has its workers)")
         out = Path(args.out)
         output.check(out, study, args.force)
-        client = execute.connect(args.scheduler) if args.scheduler else None
+        if not args.connect_timeout > 0:
+            raise StudyError(f"--connect-timeout {args.connect_timeout}: expected a positive number")
+        client = execute.connect(args.scheduler, args.connect_timeout) if args.scheduler else None
         output.prepare(out, study, args.force)
     except StudyError as err:
         raise UserError(str(err)) from None

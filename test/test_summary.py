@@ -99,7 +99,8 @@ def test_summary_of_a_bag_whose_recorder_was_killed(procs, tmp_path):
             meta = BagMetadata.load(out)
         except Exception:                # noqa: BLE001  (not there yet, or being rewritten)
             return False
-        return meta.message_count > 0 and "recording" in meta.custom_data
+        done = meta.topic("/dct/actuator/output")     # steps of the run in complete chunks
+        return "recording" in meta.custom_data and done is not None and done.message_count > 50
     assert wait_for(chunk_on_disk, 90), run.describe()
     os.killpg(_node_pid(run.pid, "recorder"), signal.SIGKILL)
     assert run.wait(30) == 1, run.describe()

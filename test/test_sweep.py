@@ -224,7 +224,7 @@ def test_sweep_on_a_scheduler_and_worker_started_by_hand(procs, tmp_path):
     # the cluster gone: one line, exit 2
     scheduler.stop()
     worker.stop()
-    p = sweep(*STUDY, "--scheduler", address, "--out", tmp_path / "gone", check=False,
-              timeout=60)
+    p = sweep(*STUDY, "--scheduler", address, "--out", tmp_path / "gone", "--connect-timeout",
+              "1", check=False, timeout=60)
     assert p.returncode == 2 and "cannot connect to a Dask scheduler" in p.stderr
     assert p.stderr.count("\n") == 1 and not (tmp_path / "gone").exists()
