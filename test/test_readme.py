@@ -5,7 +5,9 @@ What is taken from the README: every line of its ``sh`` code blocks and every in
 that starts with ``.venv/bin/dct-sim`` or ``ros2 run dct_sim``; ``./setup.sh && CMD`` is CMD.
 
 * ``.venv/bin/dct-sim run ...``: run with ``--macro-step 0.001`` added (the fast variant: 200
-  lockstep steps instead of 2,000; every event of the scenario still happens), else as written;
+  lockstep steps instead of 2,000; every event of the scenario still happens); the quick
+  start's bare ``.venv/bin/dct-sim run`` with ``--help`` (the next run line runs the same
+  scenario in full);
 * every other ``.venv/bin/dct-sim`` line: run exactly as written;
 * ``ros2 run dct_sim dct-sim ARGS``: ros2cli has no wheels, so the file ``ros2 run`` executes,
   ``<prefix of dct_sim>/lib/dct_sim/dct-sim`` (``dct_sim.rosenv.node_executable``), is run with ARGS;
@@ -20,6 +22,7 @@ from __future__ import annotations
 import re
 import shlex
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
@@ -66,6 +69,10 @@ def _argv(cmd: str) -> tuple[list[str], str]:
     words = shlex.split(cmd)
     if words[0] == ".venv/bin/dct-sim":
         argv = [str(VENV_BIN / "dct-sim"), *words[1:]]
+        if words[1:] == ["run"]:
+            # the quick start's bare run: the typical session's `run --engine mean ...` runs the
+            # same scenario below; this one only shows its options (saves ~8 s of test time)
+            return argv + ["--help"], "--help (the same run is done by the next run line)"
         if words[1] == "run" and "--macro-step" not in words:
             return argv + ["--macro-step", "0.001"], "fast variant (--macro-step 0.001)"
         return argv, "as written"
@@ -89,7 +96,9 @@ def test_every_readme_command_runs(tmp_path):
             ran.append((cmd, "executable present"))
             continue
         argv, how = _argv(cmd)
+        t0 = time.monotonic()
         p = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+        print(f"{time.monotonic() - t0:6.1f} s  {cmd}  ({how})")
         assert p.returncode == 0, f"{cmd} ({how}): exit {p.returncode}\n{p.stdout[-2000:]}\n{p.stderr[-2000:]}"
         assert no_traceback([p.stdout, p.stderr]), cmd
         ran.append((cmd, how))
