@@ -168,6 +168,29 @@ def test_sweep_local_resume_and_changed_study(tmp_path):
     assert len((out / "rows.jsonl").read_text().splitlines()) == 4
 
 
+def test_sweep_interrupted_keeps_its_rows_and_resumes(procs, tmp_path):
+    import signal
+    out = tmp_path / "int"
+    study = ["--param", "scenario.throttle=0.2:1.0:16"]             # default step: ~0.2 s a run
+    child = procs.start([DCT_SIM, "sweep", *study, "--out", str(out), "--quiet", "--workers", "2"],
+                        name="dct-sim-sweep")
+    rows = out / "rows.jsonl"
+    assert wait_for(lambda: rows.is_file() and rows.read_text().count("\n") >= 2, 60), \
+        child.describe()
+    child.popen.send_signal(signal.SIGINT)       # the command only, as Ctrl-C reaches it first
+    assert child.wait(30) == 130, child.describe()
+    kept = rows.read_text().count("\n")
+    assert 2 <= kept < 16 and f"{kept} of 16 rows kept" in child.stderr()
+    assert no_traceback([child.stderr(), child.stdout()])
+    p = subprocess.run([DCT_SIM, "sweep", *study, "--out", str(out), "--quiet", "--no-plots"],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0 and f"{16 - kept} to run" in p.stderr, p.stderr
+    import pyarrow.parquet as pq
+    table = pq.read_table(out / "results.parquet")
+    assert table.column("point_id").to_pylist() == list(range(16))
+    assert None not in table.column("events.lockup_s").to_pylist()
+
+
 @pytest.mark.parametrize("args,why", [
     (["--param", "nope.key=1"], "no such configuration key"),
     (["--param", "scenario.throttle=1:2"], "expected START:STOP:N"),

@@ -23,6 +23,8 @@ def default_workers() -> int:
 
 
 def _warm(config_path: str) -> None:
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the command's: it stops the pool
     base_config(config_path)                      # load the scenario once per worker
 
 
