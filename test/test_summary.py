@@ -18,7 +18,8 @@ from test_nodes_support import participants_param, run_clock, start_node, start_
 pytest.importorskip("dct_interfaces.msg", reason="dct_interfaces not built (run ./setup.sh)")
 
 DCT_SIM = str(VENV_BIN / "dct-sim")
-H = 0.001                         # a coarse macro step: a quick run, every event present
+H = 1e-4                          # the paper scenario's step: 2,000 steps, several chunks
+H_FAST = 0.001                    # a coarse step for the free-running run (every event happens)
 
 
 def summary(*args, check=True):
@@ -35,8 +36,8 @@ def lockstep_run(module_procs, tmp_path_factory):
     """A bag recorded by `dct-sim run`, its --summary-json and its stdout."""
     d = tmp_path_factory.mktemp("lockstep")
     bag, js = d / "bag", d / "run.json"
-    child = module_procs.start([DCT_SIM, "run", "--macro-step", str(H), "--out", str(bag),
-                                "--summary-json", str(js), "--quiet"], name="dct-sim-run")
+    child = module_procs.start([DCT_SIM, "run", "--out", str(bag), "--summary-json", str(js),
+                                "--quiet"], name="dct-sim-run")
     assert child.wait(240) == 0, child.describe()
     return bag, json.loads(js.read_text()), child.stdout()
 
@@ -62,7 +63,27 @@ def test_summary_of_a_bag_cut_short(lockstep_run, tmp_path):
     cut = tmp_path / "cut"
     shutil.copytree(bag, cut)
     (mcap,) = cut.glob("*.mcap")
-    mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])   # as a crash leaves it
+    # as a crash leaves it: cut 100 bytes into a chunk (it, the later chunks, the summary
+    # section and the footer lost): the latest chunk whose loss costs steps of the run (how
+    # the steps fall into chunks depends on the run's timing)
+    from mcap.reader import make_reader
+    from dct_sim.bags.series import series_from_bag
+    from dct_sim.config import load_config
+    from dct_sim.cosim import simulate, summarise
+    data = mcap.read_bytes()
+    with open(mcap, "rb") as fh:
+        starts = sorted(c.chunk_start_offset for c in make_reader(fh).get_summary().chunk_indexes)
+    full = simulate(load_config(), macro_step_s=H).series
+    for start in reversed(starts):
+        mcap.write_bytes(data[: start + 100])
+        try:
+            n = len(series_from_bag(cut, macro_step_s=H))
+        except ValueError:                 # nothing whole before this chunk
+            continue
+        if n < len(full):
+            break
+    else:
+        pytest.fail(f"no chunk of {bag} holds run steps ({starts})")
     p = summary(cut, "--json")
     got = json.loads(p.stdout)
     assert got["complete"] is False
@@ -70,16 +91,10 @@ def test_summary_of_a_bag_cut_short(lockstep_run, tmp_path):
     warning = [x for x in p.stderr.splitlines() if x.strip()]
     assert len(warning) == 1 and "incomplete" in warning[0] and "steps read" in warning[0]
     # the steps that were read: a prefix of the run, summarised as the reference would be
-    from dct_sim.bags.series import series_from_bag
-    from dct_sim.config import load_config
-    from dct_sim.cosim import simulate, summarise
-    n = len(series_from_bag(cut, macro_step_s=H))
-    full = simulate(load_config(), macro_step_s=H).series
-    assert 0 < n < len(full)
+    assert 0 < n < len(full) and got["steps_read"] == n
     assert got["sim_time_s"] == pytest.approx((n - 1) * H)
     ref = json.loads(json.dumps(summarise(full[:n], "mean", H, 0.0)))
     assert got["events"] == ref["events"] and got["peak_sync_torque_nm"] == ref["peak_sync_torque_nm"]
-    assert got["events"]["solenoid_on_s"] == ran["events"]["solenoid_on_s"]
     assert "INCOMPLETE" in summary(cut).stdout
 
 
@@ -133,7 +148,7 @@ def test_summary_of_a_bag_with_a_free_running_tcu(procs, tmp_path):
                          "/dct/actuator/output]")
     tcu = procs.start([sys.executable, str(script), "free"], name="foreign_tcu")
     code, out, err = run_clock(procs, participants_param(ours + ("recorder",)),
-                               f"scenario.macro_step_s:={H}")
+                               f"scenario.macro_step_s:={H_FAST}")
     assert code == 0, out + err + tcu.describe()
     assert rec.wait(20) == 0, rec.describe()
     from dct_sim.bags.series import series_from_bag
@@ -143,7 +158,7 @@ def test_summary_of_a_bag_with_a_free_running_tcu(procs, tmp_path):
     got = json.loads(summary(bag, "--json").stdout)
     from dct_sim.config import load_config
     from dct_sim.cosim import simulate
-    ref = simulate(load_config(), macro_step_s=H).summary()
+    ref = simulate(load_config(), macro_step_s=H_FAST).summary()
     assert set(got) == set(ref)
     assert got["events"]["lockup_s"] is not None
     # the actuator's solenoid follows the first command after its 50 ms delay

@@ -4,8 +4,8 @@
 :func:`bag_summary` reads the run (``dct_sim.bags.series.series_from_bag``: lockstep, or with a
 free-running TCU whose commands carry run_id 0) and returns ``dct_sim.cosim.summarise`` of it,
 the schema of ``dct-sim run --summary-json`` and ``dct-sim reference``'s summary.json. A bag
-that is not whole adds two keys: ``"complete": false`` and ``"incomplete"``, the list of what
-is missing, e.g. the recorder was killed (metadata.yaml still says the recording is in
+that is not whole adds three keys: ``"complete": false``, ``"steps_read"`` (steps 0..n-1 were
+read whole) and ``"incomplete"``, the list of what is missing, e.g. the recorder was killed (metadata.yaml still says the recording is in
 progress; the file ends without its summary section, only its complete chunks are read), the
 run did not end (its last RunStatus is not DONE), or a step lacks a message (the series stops
 there). A whole bag has neither key.
@@ -74,6 +74,7 @@ def bag_summary(path: str | os.PathLike, macro_step_s: float | None = None,
     if problems:
         summary["complete"] = False
         summary["incomplete"] = list(problems)
+        summary["steps_read"] = info["steps"]          # steps 0..steps_read-1, each whole
     return BagSummary(summary, info["run_id"], info["tcu"], info["steps"], tuple(problems))
 
 
