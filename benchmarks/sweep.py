@@ -8,12 +8,15 @@ fresh output directory, so process start-up, the worker pool, writing rows.jsonl
 and the plots are all inside the wall time. The study: crank angle (40 values over a turn)
 x throttle (the rest of the points, 0.2..1.0). The speed-up is measured in the same run, on a
 smaller study (``--speedup-points``) run once with 1 worker and once with 2, without plots.
-The machine's load at the start is printed: other work on the cores slows every figure.
+The machine's load at the start is printed: other work on the cores slows every figure. The
+CPU time of the command and its workers (getrusage of the children) is printed beside each wall
+time: it does not grow with other load, and CPU / workers is the wall time on idle cores.
 """
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -33,12 +36,17 @@ def study(points: int) -> list[str]:
 def timed_sweep(out: Path, points: int, workers: int, engine: str, plots: bool) -> float:
     argv = [str(DCT_SIM), "sweep", *study(points), "--engine", engine, "--workers", str(workers),
             "--out", str(out), "--quiet"] + ([] if plots else ["--no-plots"])
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     p = subprocess.run(argv, capture_output=True, text=True)
     wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     if p.returncode != 0:
         sys.exit(f"benchmark: {' '.join(argv)} failed ({p.returncode}): {p.stderr.strip()}")
+    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
     print(f"    {p.stdout.strip()}")
+    print(f"    wall {wall:.1f} s, CPU {cpu:.1f} s (command + workers: {cpu / points * 1e3:.0f} ms "
+          f"a point; on {workers} idle cores the wall would be about {cpu / workers:.0f} s)")
     return wall
 
 
