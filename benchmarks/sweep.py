@@ -7,7 +7,8 @@ Each figure is one run of the real command line (`dct-sim sweep ... --workers N 
 fresh output directory, so process start-up, the worker pool, writing rows.jsonl, CSV, Parquet
 and the plots are all inside the wall time. The study: crank angle (40 values over a turn)
 x throttle (the rest of the points, 0.2..1.0). The speed-up is measured in the same run, on a
-smaller study (``--speedup-points``) run once with 1 worker and once with 2, without plots.
+smaller study (``--speedup-points``) run with 1 worker and with 2 in turn (``--repeat`` times
+each, interleaved so that a change of load hits both; the best of each), without plots.
 The machine's load at the start is printed: other work on the cores slows every figure. The
 CPU time of the command and its workers (getrusage of the children) is printed beside each wall
 time: it does not grow with other load, and CPU / workers is the wall time on idle cores.
@@ -53,7 +54,9 @@ def timed_sweep(out: Path, points: int, workers: int, engine: str, plots: bool) 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="dct-sim sweep: 1,000 points wall time, 1 -> 2 workers")
     ap.add_argument("--points", type=int, default=1000)
-    ap.add_argument("--speedup-points", type=int, default=200)
+    ap.add_argument("--speedup-points", type=int, default=120)
+    ap.add_argument("--repeat", type=int, default=2,
+                    help="runs of each worker count for the speed-up (the best is taken)")
     ap.add_argument("--engine", choices=("mean", "harmonic"), default="mean")
     args = ap.parse_args(argv)
     cores = len(os.sched_getaffinity(0))
@@ -66,10 +69,15 @@ def main(argv=None) -> int:
         verdict = "under" if wall < 120 else "OVER"
         print(f"  wall {wall:.1f} s ({args.points / wall:.1f} points/s): {verdict} the 120 s target")
         n = args.speedup_points
-        print(f"speed-up on {n} points (no plots):")
-        t1 = timed_sweep(tmp / "w1", n, 1, args.engine, plots=False)
-        t2 = timed_sweep(tmp / "w2", n, 2, args.engine, plots=False)
-        print(f"  1 worker {t1:.1f} s, 2 workers {t2:.1f} s: speed-up {t1 / t2:.2f}x")
+        print(f"speed-up on {n} points (no plots), 1 and 2 workers in turn, {args.repeat} times:")
+        walls: dict[int, list[float]] = {1: [], 2: []}
+        for i in range(args.repeat):
+            for workers in (1, 2):                 # interleaved: a load change hits both
+                walls[workers].append(timed_sweep(tmp / f"w{workers}-{i}", n, workers,
+                                                  args.engine, plots=False))
+        t1, t2 = min(walls[1]), min(walls[2])
+        print(f"  best of {args.repeat}: 1 worker {t1:.1f} s, 2 workers {t2:.1f} s: "
+              f"speed-up {t1 / t2:.2f}x")
     return 0
 
 
