@@ -194,6 +194,12 @@ def _check_node_executables(prefix: str | None) -> list[Check]:
                             f"missing in {lib}: {', '.join(missing)} (run ./setup.sh)"))
     else:
         checks.append(Check(PASS, "node executables", f"{len(found)} in {lib}: {', '.join(found)}"))
+    try:                                   # `ros2 run dct_sim dct-sim ...` (setup.py wrapper)
+        cli = rosenv.node_executable("dct-sim")
+        checks.append(Check(PASS, "command line for ros2 run", str(cli)))
+    except Exception:   # noqa: BLE001
+        checks.append(Check(FAIL, "command line for ros2 run",
+                            f"missing in {lib}: dct-sim (run ./setup.sh)"))
     unwritten = [name for name, ep in sorted(nodes.items())
                  if not _module_exists(ep.split(":", 1)[0].strip())]
     if unwritten:
