@@ -27,6 +27,7 @@ from pathlib import Path
 
 import pytest
 
+from cli_support import run_cli
 from conftest import REPO, VENV_BIN, no_traceback
 
 pytest.importorskip("dct_interfaces.msg", reason="dct_interfaces not built (run ./setup.sh)")
@@ -97,7 +98,7 @@ def test_every_readme_command_runs(tmp_path):
             continue
         argv, how = _argv(cmd)
         t0 = time.monotonic()
-        p = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+        p = run_cli(argv, timeout=300, cwd=tmp_path)
         print(f"{time.monotonic() - t0:6.1f} s  {cmd}  ({how})")
         assert p.returncode == 0, f"{cmd} ({how}): exit {p.returncode}\n{p.stdout[-2000:]}\n{p.stderr[-2000:]}"
         assert no_traceback([p.stdout, p.stderr]), cmd

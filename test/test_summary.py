@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import json
 import shutil
-import subprocess
 import sys
 
 import pytest
 
+from cli_support import run_cli
 from conftest import VENV_BIN, no_traceback
 from test_foreign_tcu import FOREIGN_TCU
 from test_nodes_support import participants_param, run_clock, start_node, start_recorder
@@ -23,8 +23,7 @@ H_FAST = 0.001                    # a coarse step for the free-running run (ever
 
 
 def summary(*args, check=True):
-    p = subprocess.run([DCT_SIM, "summary", *map(str, args)], capture_output=True, text=True,
-                       timeout=120)
+    p = run_cli([DCT_SIM, "summary", *map(str, args)], timeout=120)
     assert no_traceback([p.stdout, p.stderr]), p.stderr
     if check:
         assert p.returncode == 0, p.stderr

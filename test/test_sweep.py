@@ -8,13 +8,13 @@ import csv
 import json
 import math
 import os
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import pytest
 
+from cli_support import run_cli
 from conftest import VENV_BIN, no_traceback, wait_for
 from dct_sim.study.definition import StudyError, make_study, parse_spec, points
 from dct_sim.study.point import run_point
@@ -28,8 +28,7 @@ N_POINTS = 12
 
 
 def sweep(*args, check=True, timeout=180):
-    p = subprocess.run([DCT_SIM, "sweep", "--macro-step", H, *map(str, args)],
-                       capture_output=True, text=True, timeout=timeout)
+    p = run_cli([DCT_SIM, "sweep", "--macro-step", H, *map(str, args)], timeout=timeout)
     assert no_traceback([p.stdout, p.stderr]), p.stderr
     if check:
         assert p.returncode == 0, p.stderr
@@ -182,8 +181,8 @@ def test_sweep_interrupted_keeps_its_rows_and_resumes(procs, tmp_path):
     kept = rows.read_text().count("\n")
     assert 2 <= kept < 16 and f"{kept} of 16 rows kept" in child.stderr()
     assert no_traceback([child.stderr(), child.stdout()])
-    p = subprocess.run([DCT_SIM, "sweep", *study, "--out", str(out), "--quiet", "--no-plots"],
-                       capture_output=True, text=True, timeout=120)
+    p = run_cli([DCT_SIM, "sweep", *study, "--out", str(out), "--quiet", "--no-plots"],
+                timeout=120)
     assert p.returncode == 0 and f"{16 - kept} to run" in p.stderr, p.stderr
     import pyarrow.parquet as pq
     table = pq.read_table(out / "results.parquet")
