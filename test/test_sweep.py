@@ -250,3 +250,22 @@ def test_sweep_on_a_scheduler_and_worker_started_by_hand(procs, tmp_path):
               "1", check=False, timeout=60)
     assert p.returncode == 2 and "cannot connect to a Dask scheduler" in p.stderr
     assert p.stderr.count("\n") == 1 and not (tmp_path / "gone").exists()
+
+
+def test_the_study_file_of_docs_sweep_md(tmp_path):
+    """The example study file in docs/SWEEP.md parses into the points it describes."""
+    import re
+    from conftest import REPO
+    text = (REPO / "docs" / "SWEEP.md").read_text()
+    (example,) = [b for b in re.findall(r"```yaml\n(.*?)```", text, flags=re.S) if "parameters:" in b]
+    d = tmp_path / "studies"
+    d.mkdir()
+    (d / "study.yaml").write_text(example)
+    (tmp_path / "config").symlink_to(REPO / "config")     # its config: ../config/scenario_paper.yaml
+    study = make_study(study_file=str(d / "study.yaml"))
+    assert study.engine == "harmonic" and study.seed == 42 and study.samples == 100
+    assert study.config_path == str((REPO / "config" / "scenario_paper.yaml").resolve())
+    pts = points(study)
+    assert len(pts) == 3 * 12 * 100
+    mu = [p["params"]["synchroniser.cone.friction_dynamic"] for p in pts]
+    assert 0.08 <= min(mu) and max(mu) < 0.10
