@@ -15,6 +15,9 @@ The in-step event fields and peaks (``dct_sim.cosim.STEP_FIELDS``) are rebuilt f
 PlantState's ``event_times_s``, ``event_kinds`` and ``step_peak_*`` with the same reduction as
 the monolith (``dct_sim.cosim.event_row``), so a bag's summary equals the monolith's; a bag
 without those fields gets them from the phase changes between steps (exchange-grid times).
+A TCU outside the lockstep sends its commands with run_id 0 (docs/TCU_CONTRACT.md): then
+``engage_command`` of step k is the latest such command recorded before ActuatorOutput(k)
+(the actuator uses the latest it received), and False before the first one or with no TCU.
 ROS-free (decodes with mcap_ros2 from the schemas in the bag).
 """
 from __future__ import annotations
@@ -84,13 +87,34 @@ def _read_run(path, run_id, macro_step_s, verify, allow_partial) -> dict:
     skipped = 0
     early: dict[tuple, bool] = {}        # (run, topic, step) held by a message recorded early
     clock_step = None                    # step of the last /clock recorded (macro step known)
-    want = _TOPICS + ((T.CLOCK,) if macro_step_s is not None else ())
-    for bag_msg, msg in reader.decoded(want):
+    free_commands: list[tuple[int, object]] = []   # (file position, command) of run_id 0
+    position: dict[tuple, int] = {}      # (run, step) -> file position of its ActuatorOutput
+    statuses: dict[int, object] = {}     # run -> its last RunStatus
+    running_ns: dict[int, int] = {}      # run -> wall time of its first RUNNING status
+    ended_ns: dict[int, int] = {}        # run -> wall time of its last status that has one
+    want = _TOPICS + (T.RUN_STATUS,) + ((T.CLOCK,) if macro_step_s is not None else ())
+    for index, (bag_msg, msg) in enumerate(reader.decoded(want)):
         topic = bag_msg.topic
         if topic == T.CLOCK:
             c = msg.clock
             clock_step = round((int(c.sec) * 1_000_000_000 + int(c.nanosec)) * 1e-9
                                / macro_step_s)
+            continue
+        if topic == T.RUN_STATUS:
+            run = int(msg.run_id)
+            statuses[run] = msg
+            if bag_msg.publish_time_ns != bag_msg.log_time_ns:   # sim_clock's send time (wall)
+                if int(msg.state) == 1 and run not in running_ns:           # STATE_RUNNING
+                    running_ns[run] = int(bag_msg.publish_time_ns)
+                if int(msg.state) >= 1:                     # RUNNING, DONE, FAILED
+                    ended_ns[run] = int(bag_msg.publish_time_ns)
+            continue
+        if topic == T.TCU_COMMAND and int(msg.run_id) == 0:
+            # a TCU outside the lockstep: the actuator takes the latest one it received
+            if value_problem(topic, msg) is None:
+                free_commands.append((index, msg))
+            else:
+                skipped += 1
             continue
         step = int(msg.step)
         if value_problem(topic, msg) is not None or (
@@ -100,6 +124,9 @@ def _read_run(path, run_id, macro_step_s, verify, allow_partial) -> dict:
         in_step = clock_step is None or step - clock_step <= 1   # not recorded too early
         per_topic = by_run.setdefault(int(msg.run_id), {t: {} for t in _TOPICS})
         held = per_topic[topic].get(step)
+        if held is None or (early.get((int(msg.run_id), topic, step)) and in_step):
+            if topic == T.ACTUATOR_OUTPUT:
+                position[(int(msg.run_id), step)] = index
         if held is None:
             per_topic[topic][step] = msg          # the first one wins...
             if not in_step:
@@ -110,6 +137,7 @@ def _read_run(path, run_id, macro_step_s, verify, allow_partial) -> dict:
             skipped += 1
         else:
             skipped += 1
+    by_run.pop(0, None)                  # run id 0 is no run (free-running commands only)
     if not by_run:
         raise SeriesError(f"{path}: no PlantState/EngineOutput/ActuatorOutput/ActuatorCommand "
                           "messages in the bag")
@@ -120,7 +148,28 @@ def _read_run(path, run_id, macro_step_s, verify, allow_partial) -> dict:
     if run_id not in by_run:
         raise SeriesError(f"{path}: no run {run_id} in the bag (runs: {runs})")
     return {"run_id": run_id, "steps": by_run[run_id], "runs": runs,
-            "truncated": reader.truncated, "skipped": skipped}
+            "truncated": reader.truncated, "skipped": skipped,
+            "truncation_reason": reader.truncation_reason, "metadata": reader.metadata,
+            "free_commands": free_commands, "status": statuses.get(run_id),
+            "position": {k: i for (r, k), i in position.items() if r == run_id},
+            "wall_time_s": (ended_ns[run_id] - running_ns[run_id]) * 1e-9
+            if run_id in running_ns and run_id in ended_ns else None}
+
+
+def _latest_free_commands(run: dict, steps: int) -> dict[int, object]:
+    """Step -> the run_id-0 command in force for it: the latest one recorded before the
+    step's ActuatorOutput (the actuator uses the latest command it received)."""
+    free, position = run["free_commands"], run["position"]
+    out, i, latest = {}, 0, None
+    for k in range(steps):
+        if k not in position:
+            break
+        while i < len(free) and free[i][0] < position[k]:
+            latest = free[i][1]
+            i += 1
+        if latest is not None:
+            out[k] = latest
+    return out
 
 
 def macro_step_from_stamps(plant_steps: dict) -> float:
@@ -141,11 +190,16 @@ def series_from_bag(path: str | os.PathLike, macro_step_s: float | None = None,
     run = read_run(path, run_id, macro_step_s, verify, allow_partial)
     steps = run["steps"]
     plant, engine, actuator, command = (steps[t] for t in _TOPICS)
+    # the TCU: a lockstep participant (commands of the run), free-running (run_id 0) or none
+    tcu = "lockstep" if command else "free-running" if run["free_commands"] else "none"
     n = 0
-    while n in plant and n in engine and n in actuator and n in command:
+    while n in plant and n in engine and n in actuator and (n in command or tcu != "lockstep"):
         n += 1
+    if tcu != "lockstep":
+        command = _latest_free_commands(run, n)
     if n == 0:
-        missing = [t for t in _TOPICS if 0 not in steps[t]]
+        missing = [t for t in _TOPICS if 0 not in steps[t] and (t != T.TCU_COMMAND or
+                                                                tcu == "lockstep")]
         raise SeriesError(f"{path}: step 0 of run {run['run_id']} incomplete "
                           f"(missing {', '.join(missing)})")
     h = macro_step_s if macro_step_s is not None else macro_step_from_stamps(
@@ -161,7 +215,7 @@ def series_from_bag(path: str | os.PathLike, macro_step_s: float | None = None,
     from dct_sim.physics.plant import BLOCKING, INDEXING, LOCKED, STEP_PEAK_OUTPUTS, UNBLOCKING
     phase_before = plant[0].phase
     for k in range(n):
-        ps, eo, ao, cmd = plant[k], engine[k], actuator[k], command[k]
+        ps, eo, ao, cmd = plant[k], engine[k], actuator[k], command.get(k)
         row = series[k]
         row["step"], row["time_s"], row["phase"] = k, k * h, ps.phase
         for name in _PLANT_SCALARS:
@@ -171,7 +225,7 @@ def series_from_bag(path: str | os.PathLike, macro_step_s: float | None = None,
         row["engine_torque_nm"] = eo.torque_nm
         for name in _ACTUATOR_SCALARS:
             row[name] = getattr(ao, name)
-        row["engage_command"] = cmd.engage_solenoid_on
+        row["engage_command"] = cmd.engage_solenoid_on if cmd is not None else False
         q = open_vector(np.asarray(ps.angle_rad, dtype=float), bool(ps.locked))
         w = open_vector(np.asarray(ps.speed_rad_s, dtype=float), bool(ps.locked))
         for i in range(len(names_open)):
@@ -203,7 +257,7 @@ def series_from_bag(path: str | os.PathLike, macro_step_s: float | None = None,
         return series
     info = {"run_id": run["run_id"], "engine": ENGINE_NAMES.get(int(engine[0].model), "?"),
             "macro_step_s": h, "steps": n, "truncated": run["truncated"],
-            "runs": run["runs"]}
+            "runs": run["runs"], "tcu": tcu, "read": run}
     return series, info
 
 
