@@ -1,0 +1,252 @@
+"""The nodes on two "hosts": two Linux network namespaces joined by one veth pair, made here
+(docs/MULTI_HOST.md is the recipe this follows).
+
+``plant``, ``actuator`` and ``engine`` run in namespace A; ``tcu``, ``recorder`` and
+``sim_clock`` in namespace B. Each namespace has only ``lo`` and its end of the veth pair, with a
+private /30 address that exists nowhere else, so every message between the two groups crosses
+that pair over UDPv4 (shared memory is switched off: the namespaces share /dev/shm, two real
+machines do not). The test proves it (only those interfaces exist; the veth counters move by at
+least the messages the lockstep must exchange) and that the distributed run is bit for bit the
+monolithic reference, like the single-host run (test_lockstep.py). A second test runs
+``dct-sim run --tcu external`` in A with our ``tcu`` node in B.
+
+Needs root and ``ip netns`` (iproute2); skipped with the reason otherwise. The namespaces are
+deleted, and every process started here is stopped by its process group, also on failure.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import ChildProcesses, no_traceback
+from dct_sim import rosenv
+from dct_sim.bags.series import series_from_bag
+from dct_sim.config import load_config
+from dct_sim.cosim import simulate, summarise
+from test_nodes_support import node_argv
+
+pytest.importorskip("dct_interfaces.msg", reason="dct_interfaces not built (run ./setup.sh)")
+
+SIDE_A = ("engine", "actuator", "plant")        # the rig PC
+SIDE_B = ("tcu", "recorder", "sim_clock")       # the controller
+STATS = ("rx_packets", "tx_packets", "rx_bytes", "tx_bytes")
+
+
+def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+    return subprocess.run(["ip", *args], capture_output=True, text=True, check=check, timeout=20)
+
+
+def _skip_reason() -> str | None:
+    if shutil.which("ip") is None:
+        return "no `ip` (iproute2): cannot create network namespaces"
+    if os.geteuid() != 0:
+        return "not root: cannot create network namespaces"
+    return None
+
+
+@dataclass
+class Host:
+    """One side: a network namespace with ``lo`` and one veth end."""
+    ns: str
+    veth: str
+    addr: str
+    peer_addr: str
+
+    def env(self, base: dict[str, str], discovery: str) -> dict[str, str]:
+        """The recipe's environment for the nodes on this side (docs/MULTI_HOST.md):
+        ``discovery`` "SUBNET" (multicast on the link) or "LOCALHOST+peer" (unicast to the
+        other side's address only); UDPv4 only, so that nothing goes through /dev/shm."""
+        env = dict(base)
+        env.pop("ROS_STATIC_PEERS", None)
+        if discovery == "SUBNET":
+            env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
+        else:
+            env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+            env["ROS_STATIC_PEERS"] = self.peer_addr
+        env["FASTDDS_BUILTIN_TRANSPORTS"] = "UDPv4"
+        return env
+
+    def operstate(self) -> str:
+        return _in_ns(self.ns, "cat", f"/sys/class/net/{self.veth}/operstate").strip()
+
+    def links(self) -> list[str]:
+        out = _ip("-n", self.ns, "-j", "link", "show").stdout
+        return sorted(link["ifname"] for link in json.loads(out))
+
+    def stats(self) -> dict[str, int]:
+        """The veth end's counters, read in its namespace (/sys/class/net/<if>/statistics)."""
+        d = f"/sys/class/net/{self.veth}/statistics"
+        return dict(zip(STATS, map(int, _in_ns(self.ns, "cat", *(f"{d}/{s}" for s in STATS))
+                                   .split())))
+
+
+def _in_ns(ns: str, *argv: str) -> str:
+    return subprocess.run(["ip", "netns", "exec", ns, *argv], capture_output=True, text=True,
+                          check=True, timeout=20).stdout
+
+
+@dataclass
+class TwoHosts:
+    a: Host
+    b: Host
+    procs: ChildProcesses
+    base_env: dict[str, str]
+    discovery: str = "SUBNET"
+
+    def start(self, host: Host, argv: list, name: str):
+        """``ip netns exec <ns> <argv>`` in its own process group. The pid is the node's own:
+        ``ip netns exec`` and the node's wrapper script exec, they do not fork."""
+        return self.procs.start(["ip", "netns", "exec", host.ns, *map(str, argv)],
+                                env=host.env(self.base_env, self.discovery), name=name)
+
+    def node(self, host: Host, name: str, *params: str):
+        return self.start(host, node_argv(name, *params), name)
+
+    def counters(self) -> dict[str, dict[str, int]]:
+        return {"a": self.a.stats(), "b": self.b.stats()}
+
+
+@pytest.fixture
+def two_hosts(tmp_path: Path):
+    """Namespaces dctA<pid> and dctB<pid>, veth dva<pid> <-> dvb<pid>, 10.213.<pid % 256>.1/30
+    and .2/30; deleted at teardown after every process started through it has been stopped."""
+    reason = _skip_reason()
+    if reason:
+        pytest.skip(reason)
+    pid = os.getpid()
+    net = f"10.213.{pid % 256}"
+    a = Host(f"dctA{pid}", f"dva{pid}", f"{net}.1", f"{net}.2")
+    b = Host(f"dctB{pid}", f"dvb{pid}", f"{net}.2", f"{net}.1")
+    made: list[str] = []
+    procs = ChildProcesses(tmp_path / "procs")
+    try:
+        for host in (a, b):
+            r = _ip("netns", "add", host.ns, check=False)
+            if r.returncode != 0:
+                pytest.skip(f"cannot create a network namespace: {r.stderr.strip()}")
+            made.append(host.ns)
+            # no IPv6: the kernel's own packets (DAD, MLD) would be the only non-DDS traffic
+            _in_ns(host.ns, "sh", "-c", "echo 1 > /proc/sys/net/ipv6/conf/default/disable_ipv6")
+        _ip("link", "add", a.veth, "netns", a.ns, "type", "veth",
+            "peer", "name", b.veth, "netns", b.ns)
+        for host in (a, b):
+            _ip("-n", host.ns, "addr", "add", f"{host.addr}/30", "dev", host.veth)
+            _ip("-n", host.ns, "link", "set", "lo", "up")
+            _ip("-n", host.ns, "link", "set", host.veth, "up")
+        # Fast DDS takes the list of interfaces when a participant is created: a node started
+        # before its link is up (here ~1 s after `ip link set up`) never talks over it
+        deadline = time.monotonic() + 10
+        while {a.operstate(), b.operstate()} != {"up"}:
+            assert time.monotonic() < deadline, f"veth not up: {a.operstate()}, {b.operstate()}"
+            time.sleep(0.05)
+        base = rosenv.ros_child_env()                # the session's private ROS_DOMAIN_ID
+        for k in [k for k in base if k.startswith(rosenv.TRANSPORT_VARS_PREFIXES)]:
+            del base[k]                              # the project's SHM default on one host
+        yield TwoHosts(a, b, procs, base)
+    finally:
+        notes = procs.cleanup()
+        for ns in made:
+            _ip("netns", "del", ns, check=False)
+        if notes:
+            print("cleanup:", *notes, sep="\n  ")
+
+
+def stop_all(hosts: TwoHosts) -> None:
+    """Stop every node (their last DDS messages sent) so that the counters stand still."""
+    notes = hosts.procs.cleanup()
+    assert not notes, notes
+
+
+def assert_confined(hosts: TwoHosts, before: dict, after: dict, steps: int,
+                    a_to_b: int = 4, b_to_a: int = 1) -> dict:
+    """Only lo and the veth end in each namespace; what one end sent the other received; at
+    least the lockstep's own messages crossed, per step ``a_to_b`` and ``b_to_a`` (recorder in
+    B: PlantState(k) A -> B twice (tcu, recorder), EngineOutput(k) and ActuatorOutput(k) A -> B
+    (recorder), ActuatorCommand(k) B -> A (actuator)). IPv6 is off on the link: no packet but the nodes' own."""
+    for host in (hosts.a, hosts.b):
+        assert host.links() == sorted(["lo", host.veth]), host.links()
+    assert after["a"]["tx_packets"] == after["b"]["rx_packets"] and \
+        after["b"]["tx_packets"] == after["a"]["rx_packets"], after
+    d = {side: {s: after[side][s] - before[side][s] for s in STATS} for side in before}
+    assert d["b"]["rx_packets"] >= a_to_b * steps and d["a"]["rx_packets"] >= b_to_a * steps, d
+    return d
+
+
+def equal_to_reference(series, info) -> None:
+    ref = simulate(load_config())
+    assert len(series) == len(ref.series)
+    differ = [n for n in ref.series.dtype.names if not np.array_equal(
+        series[n], ref.series[n], equal_nan=series[n].dtype.kind == "f")]
+    assert not differ, f"fields differing from the monolithic run: {differ}"
+    got = summarise(series, info["engine"], info["macro_step_s"], 0.0)
+    assert got == dict(ref.summary(), wall_time_s=0.0)
+    assert got["events"]["lockup_s"] is not None
+    return ref
+
+
+def report(what: str, steps: int, d: dict, t0: float) -> None:
+    print(f"{what}: {steps} steps; veth A->B {d['b']['rx_packets']} packets "
+          f"{d['b']['rx_bytes']} B, B->A {d['a']['rx_packets']} packets {d['a']['rx_bytes']} B; "
+          f"{time.monotonic() - t0:.1f} s")
+
+
+@pytest.mark.parametrize("discovery", ["SUBNET", "LOCALHOST+peer"])
+def test_two_namespaces_equal_the_single_host_run(two_hosts: TwoHosts, tmp_path: Path,
+                                                   discovery: str):
+    t0 = time.monotonic()
+    hosts = two_hosts
+    hosts.discovery = discovery
+    before = hosts.counters()
+    children = [hosts.node(hosts.a, n) for n in SIDE_A]
+    bag = tmp_path / "bag"
+    children.append(hosts.node(hosts.b, "tcu"))
+    rec = hosts.node(hosts.b, "recorder", f"bag_path:={bag}")
+    clock = hosts.node(hosts.b, "sim_clock")
+    children += [rec, clock]
+    code = clock.wait(60)
+    assert code == 0, "\n".join(c.describe() for c in children)
+    assert rec.wait(20) == 0, rec.describe()
+    assert "done" in clock.stdout(), clock.describe()
+    stop_all(hosts)
+    after = hosts.counters()
+    assert no_traceback([c.stderr() for c in children])
+    series, info = series_from_bag(bag, with_info=True)
+    d = assert_confined(hosts, before, after, len(series))
+    equal_to_reference(series, info)
+    report(f"two namespaces, {discovery}", len(series), d, t0)
+
+
+def test_dct_sim_run_tcu_external_across_namespaces(two_hosts: TwoHosts, tmp_path: Path):
+    """``dct-sim run --tcu external`` on the rig side, our tcu node on the controller side."""
+    t0 = time.monotonic()
+    hosts = two_hosts
+    before = hosts.counters()
+    bag, summary_json = tmp_path / "bag", tmp_path / "summary.json"
+    run = hosts.start(hosts.a, [Path(sys.executable).parent / "dct-sim", "run", "--tcu",
+                                "external", "--out", bag, "--summary-json", summary_json,
+                                "--quiet"], "dct-sim-run")
+    tcu = hosts.node(hosts.b, "tcu")
+    code = run.wait(90)
+    assert code == 0, run.describe() + tcu.describe()
+    assert f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} (from the environment)" in run.stderr()
+    stop_all(hosts)
+    after = hosts.counters()
+    assert no_traceback([run.stderr(), tcu.stderr()])
+    series, info = series_from_bag(bag, with_info=True)
+    # recorder in A: PlantState(k) A -> B (tcu); ActuatorCommand(k) B -> A (actuator, recorder)
+    d = assert_confined(hosts, before, after, len(series), a_to_b=1, b_to_a=2)
+    ref = equal_to_reference(series, info)
+    summary = json.loads(summary_json.read_text())
+    assert summary.pop("tcu") == "tcu (lockstep)", summary
+    assert dict(summary, wall_time_s=0.0) == json.loads(json.dumps(
+        dict(ref.summary(), wall_time_s=0.0)))
+    report("dct-sim run --tcu external in A, tcu in B", len(series), d, t0)
