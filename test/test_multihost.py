@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -114,6 +115,29 @@ class TwoHosts:
     def counters(self) -> dict[str, dict[str, int]]:
         return {"a": self.a.stats(), "b": self.b.stats()}
 
+    def capture(self, host: Host, out: Path):
+        """Capture every frame on ``host``'s veth end (multihost_capture.py) until stopped."""
+        child = self.procs.start(["ip", "netns", "exec", host.ns, sys.executable,
+                                  Path(__file__).with_name("multihost_capture.py"), host.veth,
+                                  out], name=f"capture-{host.veth}")
+        deadline = time.monotonic() + 10
+        while "capturing" not in child.stdout():
+            assert child.running() and time.monotonic() < deadline, child.describe()
+            time.sleep(0.02)
+        return child
+
+    def stop_all(self, capture) -> dict:
+        """Stop every node (their last DDS messages sent), then the capture: the counters stand
+        still and the capture holds every frame. The capture's summary."""
+        for child in reversed(self.procs.children):
+            if child is not capture:
+                assert child.stop(signal.SIGINT, 5.0) is not None, child.describe()
+        assert capture.stop(signal.SIGINT, 5.0) == 0, capture.describe()
+        out = Path(capture.argv[-1])
+        notes = self.procs.cleanup()
+        assert not notes, notes
+        return json.loads(out.read_text())
+
 
 @pytest.fixture
 def two_hosts(tmp_path: Path):
@@ -142,6 +166,11 @@ def two_hosts(tmp_path: Path):
             _ip("-n", host.ns, "addr", "add", f"{host.addr}/30", "dev", host.veth)
             _ip("-n", host.ns, "link", "set", "lo", "up")
             _ip("-n", host.ns, "link", "set", host.veth, "up")
+        # static neighbours: no ARP, so that every frame on the link is the nodes' own
+        for host, peer in ((a, b), (b, a)):
+            mac = json.loads(_ip("-n", peer.ns, "-j", "link", "show", peer.veth).stdout)[0]
+            _ip("-n", host.ns, "neigh", "replace", peer.addr, "lladdr", mac["address"], "dev",
+                host.veth, "nud", "permanent")
         # Fast DDS takes the list of interfaces when a participant is created: a node started
         # before its link is up (here ~1 s after `ip link set up`) never talks over it
         deadline = time.monotonic() + 10
@@ -160,24 +189,34 @@ def two_hosts(tmp_path: Path):
             print("cleanup:", *notes, sep="\n  ")
 
 
-def stop_all(hosts: TwoHosts) -> None:
-    """Stop every node (their last DDS messages sent) so that the counters stand still."""
-    notes = hosts.procs.cleanup()
-    assert not notes, notes
-
-
-def assert_confined(hosts: TwoHosts, before: dict, after: dict, steps: int,
+def assert_confined(hosts: TwoHosts, before: dict, after: dict, cap: dict, steps: int,
                     a_to_b: int = 4, b_to_a: int = 1) -> dict:
     """Only lo and the veth end in each namespace; what one end sent the other received; at
     least the lockstep's own messages crossed, per step ``a_to_b`` and ``b_to_a`` (recorder in
     B: PlantState(k) A -> B twice (tcu, recorder), EngineOutput(k) and ActuatorOutput(k) A -> B
-    (recorder), ActuatorCommand(k) B -> A (actuator)). IPv6 is off on the link: no packet but the nodes' own."""
+    (recorder), ActuatorCommand(k) B -> A (actuator)). The capture on B's end (``cap``) saw
+    exactly the frames the counters counted, IPv4 only, every UDP datagram RTPS, on
+    this domain's ports, between the two addresses (or to the discovery multicast group). IPv6 is off and the neighbours are static (no ARP): no frame but the nodes' own."""
     for host in (hosts.a, hosts.b):
         assert host.links() == sorted(["lo", host.veth]), host.links()
     assert after["a"]["tx_packets"] == after["b"]["rx_packets"] and \
         after["b"]["tx_packets"] == after["a"]["rx_packets"], after
     d = {side: {s: after[side][s] - before[side][s] for s in STATS} for side in before}
     assert d["b"]["rx_packets"] >= a_to_b * steps and d["a"]["rx_packets"] >= b_to_a * steps, d
+    assert cap["dropped"] == 0, cap
+    assert (cap["in"]["frames"], cap["out"]["frames"]) == \
+        (d["b"]["rx_packets"], d["b"]["tx_packets"]), (cap, d)
+    port0 = 7400 + 250 * int(os.environ["ROS_DOMAIN_ID"])     # RTPS default port mapping
+    for direction, src, dst, n in (("in", hosts.a, hosts.b, a_to_b), ("out", hosts.b, hosts.a,
+                                                                      b_to_a)):
+        c = cap[direction]
+        assert set(c["ethertypes"]) == {"0x0800"}, c          # IPv4 only: no ARP, no IPv6
+        assert c["other_udp"] == 0 and c["rtps"] == c["udp"] >= n * steps, c
+        # this domain's well-known ports carry the discovery (the Fast DDS of our wheels also
+        # opens one user-data port per participant from 7000 up, outside the port mapping)
+        assert str(port0) in c["rtps_ports"] or str(port0 + 10) in c["rtps_ports"], \
+            (port0, c["rtps_ports"])
+        assert set(c["ip_pairs"]) <= {f"{src.addr}>{dst.addr}", f"{src.addr}>239.255.0.1"}, c
     return d
 
 
@@ -193,8 +232,10 @@ def equal_to_reference(series, info) -> None:
     return ref
 
 
-def report(what: str, steps: int, d: dict, t0: float) -> None:
-    print(f"{what}: {steps} steps; veth A->B {d['b']['rx_packets']} packets "
+def report(what: str, steps: int, d: dict, cap: dict, t0: float) -> None:
+    print(f"{what}: {steps} steps; captured RTPS A->B {cap['in']['rtps']}, B->A "
+          f"{cap['out']['rtps']} on ports {sorted(set(cap['in']['rtps_ports']) | set(cap['out']['rtps_ports']), key=int)}; "
+          f"veth A->B {d['b']['rx_packets']} packets "
           f"{d['b']['rx_bytes']} B, B->A {d['a']['rx_packets']} packets {d['a']['rx_bytes']} B; "
           f"{time.monotonic() - t0:.1f} s")
 
@@ -206,6 +247,7 @@ def test_two_namespaces_equal_the_single_host_run(two_hosts: TwoHosts, tmp_path:
     hosts = two_hosts
     hosts.discovery = discovery
     before = hosts.counters()
+    capture = hosts.capture(hosts.b, tmp_path / "capture.json")
     children = [hosts.node(hosts.a, n) for n in SIDE_A]
     bag = tmp_path / "bag"
     children.append(hosts.node(hosts.b, "tcu"))
@@ -216,13 +258,14 @@ def test_two_namespaces_equal_the_single_host_run(two_hosts: TwoHosts, tmp_path:
     assert code == 0, "\n".join(c.describe() for c in children)
     assert rec.wait(20) == 0, rec.describe()
     assert "done" in clock.stdout(), clock.describe()
-    stop_all(hosts)
+    stderr = [c.stderr() for c in children]
+    cap = hosts.stop_all(capture)
     after = hosts.counters()
-    assert no_traceback([c.stderr() for c in children])
+    assert no_traceback(stderr)
     series, info = series_from_bag(bag, with_info=True)
-    d = assert_confined(hosts, before, after, len(series))
+    d = assert_confined(hosts, before, after, cap, len(series))
     equal_to_reference(series, info)
-    report(f"two namespaces, {discovery}", len(series), d, t0)
+    report(f"two namespaces, {discovery}", len(series), d, cap, t0)
 
 
 def test_dct_sim_run_tcu_external_across_namespaces(two_hosts: TwoHosts, tmp_path: Path):
@@ -230,6 +273,7 @@ def test_dct_sim_run_tcu_external_across_namespaces(two_hosts: TwoHosts, tmp_pat
     t0 = time.monotonic()
     hosts = two_hosts
     before = hosts.counters()
+    capture = hosts.capture(hosts.b, tmp_path / "capture.json")
     bag, summary_json = tmp_path / "bag", tmp_path / "summary.json"
     run = hosts.start(hosts.a, [Path(sys.executable).parent / "dct-sim", "run", "--tcu",
                                 "external", "--out", bag, "--summary-json", summary_json,
@@ -238,15 +282,16 @@ def test_dct_sim_run_tcu_external_across_namespaces(two_hosts: TwoHosts, tmp_pat
     code = run.wait(90)
     assert code == 0, run.describe() + tcu.describe()
     assert f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} (from the environment)" in run.stderr()
-    stop_all(hosts)
+    stderr = [run.stderr(), tcu.stderr()]
+    cap = hosts.stop_all(capture)
     after = hosts.counters()
-    assert no_traceback([run.stderr(), tcu.stderr()])
+    assert no_traceback(stderr)
     series, info = series_from_bag(bag, with_info=True)
     # recorder in A: PlantState(k) A -> B (tcu); ActuatorCommand(k) B -> A (actuator, recorder)
-    d = assert_confined(hosts, before, after, len(series), a_to_b=1, b_to_a=2)
+    d = assert_confined(hosts, before, after, cap, len(series), a_to_b=1, b_to_a=2)
     ref = equal_to_reference(series, info)
     summary = json.loads(summary_json.read_text())
     assert summary.pop("tcu") == "tcu (lockstep)", summary
     assert dict(summary, wall_time_s=0.0) == json.loads(json.dumps(
         dict(ref.summary(), wall_time_s=0.0)))
-    report("dct-sim run --tcu external in A, tcu in B", len(series), d, t0)
+    report("dct-sim run --tcu external in A, tcu in B", len(series), d, cap, t0)
