@@ -1,17 +1,17 @@
 """The nodes on two "hosts": two Linux network namespaces joined by one veth pair, made here
 (docs/MULTI_HOST.md is the recipe this follows).
 
-``plant``, ``actuator`` and ``engine`` run in namespace A; ``tcu``, ``recorder`` and
-``sim_clock`` in namespace B. Each namespace has only ``lo`` and its end of the veth pair, with a
-private /30 address that exists nowhere else, so every message between the two groups crosses
-that pair over UDPv4 (shared memory is switched off: the namespaces share /dev/shm, two real
-machines do not). The test proves it (only those interfaces exist; the veth counters move by at
-least the messages the lockstep must exchange) and that the distributed run is bit for bit the
-monolithic reference, like the single-host run (test_lockstep.py). A second test runs
-``dct-sim run --tcu external`` in A with our ``tcu`` node in B.
-
-Needs root and ``ip netns`` (iproute2); skipped with the reason otherwise. The namespaces are
-deleted, and every process started here is stopped by its process group, also on failure.
+``plant``, ``actuator`` and ``engine`` run in namespace A (the rig PC); ``tcu``, ``recorder`` and
+``sim_clock`` in namespace B (the controller), each started as ``ip netns exec <ns> <node>`` with
+the recipe's environment, once per discovery set-up (``SUBNET``; ``LOCALHOST`` +
+``ROS_STATIC_PEERS``). Each namespace has only ``lo`` and its end of the veth pair, with a
+private /30 address that exists nowhere else, and the nodes use UDPv4 only (no shared memory: the
+namespaces share /dev/shm, two real machines do not). The test proves that the traffic went over
+that pair (only those interfaces exist; the veth counters agree end to end and moved by at least
+the messages the lockstep must exchange; a capture on B's end saw exactly those frames, all RTPS
+between the two addresses) and that the distributed run is bit for bit the monolithic reference,
+like the single-host run (test_lockstep.py). A second test runs ``dct-sim run --tcu external`` in
+A with our ``tcu`` node in B.
 """
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -160,8 +160,10 @@ def two_hosts(tmp_path: Path):
             made.append(host.ns)
             # no IPv6: the kernel's own packets (DAD, MLD) would be the only non-DDS traffic
             _in_ns(host.ns, "sh", "-c", "echo 1 > /proc/sys/net/ipv6/conf/default/disable_ipv6")
-        _ip("link", "add", a.veth, "netns", a.ns, "type", "veth",
-            "peer", "name", b.veth, "netns", b.ns)
+        r = _ip("link", "add", a.veth, "netns", a.ns, "type", "veth",
+                "peer", "name", b.veth, "netns", b.ns, check=False)
+        if r.returncode != 0:
+            pytest.skip(f"cannot create a veth pair: {r.stderr.strip()}")
         for host in (a, b):
             _ip("-n", host.ns, "addr", "add", f"{host.addr}/30", "dev", host.veth)
             _ip("-n", host.ns, "link", "set", "lo", "up")
@@ -195,8 +197,9 @@ def assert_confined(hosts: TwoHosts, before: dict, after: dict, cap: dict, steps
     least the lockstep's own messages crossed, per step ``a_to_b`` and ``b_to_a`` (recorder in
     B: PlantState(k) A -> B twice (tcu, recorder), EngineOutput(k) and ActuatorOutput(k) A -> B
     (recorder), ActuatorCommand(k) B -> A (actuator)). The capture on B's end (``cap``) saw
-    exactly the frames the counters counted, IPv4 only, every UDP datagram RTPS, on
-    this domain's ports, between the two addresses (or to the discovery multicast group). IPv6 is off and the neighbours are static (no ARP): no frame but the nodes' own."""
+    exactly the frames the counters counted, IPv4 only, every UDP datagram RTPS (the domain's
+    discovery ports among them), between the two addresses or to the discovery group. IPv6
+    is off and the neighbours are static (no ARP): no frame but the nodes' own."""
     for host in (hosts.a, hosts.b):
         assert host.links() == sorted(["lo", host.veth]), host.links()
     assert after["a"]["tx_packets"] == after["b"]["rx_packets"] and \
@@ -212,15 +215,16 @@ def assert_confined(hosts: TwoHosts, before: dict, after: dict, cap: dict, steps
         c = cap[direction]
         assert set(c["ethertypes"]) == {"0x0800"}, c          # IPv4 only: no ARP, no IPv6
         assert c["other_udp"] == 0 and c["rtps"] == c["udp"] >= n * steps, c
-        # this domain's well-known ports carry the discovery (the Fast DDS of our wheels also
-        # opens one user-data port per participant from 7000 up, outside the port mapping)
+        # the domain's well-known ports carry the discovery (the Fast DDS of our wheels also
+        # sends RTPS to ports 7000, 7001, ..., one per participant, outside the port mapping)
         assert str(port0) in c["rtps_ports"] or str(port0 + 10) in c["rtps_ports"], \
             (port0, c["rtps_ports"])
         assert set(c["ip_pairs"]) <= {f"{src.addr}>{dst.addr}", f"{src.addr}>239.255.0.1"}, c
     return d
 
 
-def equal_to_reference(series, info) -> None:
+def equal_to_reference(series, info):
+    """The bag's series and summary are the monolithic run's; the monolithic result."""
     ref = simulate(load_config())
     assert len(series) == len(ref.series)
     differ = [n for n in ref.series.dtype.names if not np.array_equal(
@@ -233,8 +237,9 @@ def equal_to_reference(series, info) -> None:
 
 
 def report(what: str, steps: int, d: dict, cap: dict, t0: float) -> None:
+    ports = sorted(set(cap["in"]["rtps_ports"]) | set(cap["out"]["rtps_ports"]), key=int)
     print(f"{what}: {steps} steps; captured RTPS A->B {cap['in']['rtps']}, B->A "
-          f"{cap['out']['rtps']} on ports {sorted(set(cap['in']['rtps_ports']) | set(cap['out']['rtps_ports']), key=int)}; "
+          f"{cap['out']['rtps']} on ports {', '.join(ports)}; "
           f"veth A->B {d['b']['rx_packets']} packets "
           f"{d['b']['rx_bytes']} B, B->A {d['a']['rx_packets']} packets {d['a']['rx_bytes']} B; "
           f"{time.monotonic() - t0:.1f} s")
