@@ -68,6 +68,9 @@ class Host:
         other side's address only); UDPv4 only, so that nothing goes through /dev/shm."""
         env = dict(base)
         env.pop("ROS_STATIC_PEERS", None)
+        if discovery == "defaults":                  # the project's: LOCALHOST, shared memory
+            env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+            return env
         if discovery == "SUBNET":
             env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
         else:
@@ -300,3 +303,20 @@ def test_dct_sim_run_tcu_external_across_namespaces(two_hosts: TwoHosts, tmp_pat
     assert dict(summary, wall_time_s=0.0) == json.loads(json.dumps(
         dict(ref.summary(), wall_time_s=0.0)))
     report("dct-sim run --tcu external in A, tcu in B", len(series), d, cap, t0)
+
+
+def test_project_defaults_stay_in_their_namespace(two_hosts: TwoHosts):
+    """Control: with the project's defaults (LOCALHOST, shared memory) the two sides never meet
+    -- each namespace is a host of its own, and nothing at all goes over the veth."""
+    hosts = two_hosts
+    hosts.discovery = "defaults"
+    before = hosts.counters()
+    side_a = [hosts.node(hosts.a, n) for n in SIDE_A]
+    clock = hosts.node(hosts.b, "sim_clock", "participants:=[engine,actuator,plant]",
+                       "participant_timeout_s:=4.0")
+    assert clock.wait(30) == 1, clock.describe()
+    assert "participants missing after 4 s: engine, actuator, plant" in clock.stderr(), \
+        clock.describe()
+    assert all(c.running() for c in side_a), "\n".join(c.describe() for c in side_a)
+    after = hosts.counters()
+    assert after == before, (before, after)
