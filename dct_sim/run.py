@@ -165,6 +165,21 @@ class NodeSet:
         m = re.findall(r"\[\d+ steps in ([0-9.]+) s wall", text)
         return float(m[-1]) if m else None
 
+    def final_progress(self, h: float) -> str | None:
+        """The run's last progress line, from sim_clock's own last line (its last status may not
+        reach us: it exits right after publishing it)."""
+        try:
+            text = self.logs["sim_clock"].read_text(errors="replace")
+        except (KeyError, OSError):
+            return None
+        m = re.findall(r"run \d+ (done|FAILED): .*\[(\d+) steps in ([0-9.]+) s wall, (\d+) steps/s",
+                       text)
+        if not m:
+            return None
+        state, steps, wall, rate = m[-1]
+        return (f"  {state}: t = {(int(steps) - 1) * h * 1e3:7.1f} ms, {steps} steps in "
+                f"{float(wall):.3f} s, {int(rate):7d} steps/s")
+
     def final_reason(self) -> str:
         """sim_clock's own last word from its log ("sim_clock: run N FAILED: <reason> [...]"),
         for when its last status did not reach us (it exits right after publishing it)."""
@@ -452,8 +467,8 @@ def run(args) -> int:
                                        0.5)         # sim_clock's last status may be in flight
         while watcher.final is None and time.monotonic() < deadline:
             watcher.spin(0.02)
-        if not args.quiet and watcher.final is not None:
-            line = _progress(watcher, n_max, h)      # the last one: a short run has no other
+        if not args.quiet:                           # the last line: a short run has no other
+            line = nodes.final_progress(h)
             if line:
                 print(line, file=sys.stderr, flush=True)
         codes = nodes.poll()

@@ -40,7 +40,7 @@ def test_run_default_scenario_matches_reference(procs, tmp_path):
                         env=env, name="dct-sim-run")
     assert child.wait(240) == 0, child.describe()
     assert "ROS_DOMAIN_ID=" in child.stderr() and "private to this run" in child.stderr()
-    assert "steps/s" in child.stderr() and "phase" in child.stderr()      # progress lines
+    assert "steps/s" in child.stderr() and "done: t =" in child.stderr()  # progress lines
     got = json.loads(summary.read_text())
     ref = simulate(load_config()).summary()
     assert set(got) == set(ref) | {"tcu"} and got["tcu"] == "tcu (lockstep)"

@@ -11,7 +11,7 @@ import sys
 import pytest
 
 from cli_support import run_cli
-from conftest import VENV_BIN, no_traceback
+from conftest import REPO, VENV_BIN, no_traceback
 from test_foreign_tcu import FOREIGN_TCU
 from test_nodes_support import participants_param, run_clock, start_node, start_recorder
 
@@ -36,7 +36,7 @@ def lockstep_run(module_procs, tmp_path_factory):
     d = tmp_path_factory.mktemp("lockstep")
     bag, js = d / "bag", d / "run.json"
     child = module_procs.start([DCT_SIM, "run", "--out", str(bag), "--summary-json", str(js),
-                                "--quiet"], name="dct-sim-run")
+                                "--quiet", "--exchange-step", repr(H)], name="dct-sim-run")
     assert child.wait(240) == 0, child.describe()
     return bag, json.loads(js.read_text()), child.stdout()
 
@@ -106,7 +106,9 @@ def test_summary_of_a_bag_whose_recorder_was_killed(procs, tmp_path):
     from dct_sim.bags.metadata import BagMetadata
     from test_reliability import _node_pid
     out = tmp_path / "killed"
-    run = procs.start([DCT_SIM, "run", "--out", str(out), "--quiet"], name="dct-sim-run")
+    soak = REPO / "config" / "scenario_soak.yaml"          # 10 s: long enough to kill it in
+    run = procs.start([DCT_SIM, "run", "--config", str(soak), "--out", str(out), "--quiet"],
+                      name="dct-sim-run")
 
     def chunk_on_disk():                 # the recorder rewrites metadata.yaml per chunk
         try:
@@ -121,16 +123,20 @@ def test_summary_of_a_bag_whose_recorder_was_killed(procs, tmp_path):
     p = summary(out, "--json")
     got = json.loads(p.stdout)
     assert got["complete"] is False
-    assert any("recording was in progress" in why for why in got["incomplete"]), got
+    # dct-sim run saw its recorder die and said so in metadata.yaml (dct_sim.bags.salvage)
+    assert any("recording was cut short (recorder killed by signal 9)" in why
+               for why in got["incomplete"]), got
     assert len([x for x in p.stderr.splitlines() if x.strip()]) == 1
     from dct_sim.bags.series import series_from_bag
     from dct_sim.config import load_config
     from dct_sim.cosim import simulate, summarise
-    config = load_config()
-    h = config.scenario.macro_step_s
+    config = load_config(soak)
+    h = config.scenario.exchange_step_s
     n = len(series_from_bag(out, macro_step_s=h))
-    full = simulate(config).series
-    assert 0 < n < len(full)
+    assert 0 < n < 100_000
+    # the reference's same steps (deterministic: a prefix of the whole run)
+    full = simulate(config.replace_scenario(end_time_s=(n + 1) * h)).series
+    assert len(full) > n
     ref = json.loads(json.dumps(summarise(full[:n], "mean", h, 0.0)))
     assert got["events"] == ref["events"] and got["sim_time_s"] == ref["sim_time_s"]
 
@@ -158,7 +164,7 @@ def test_summary_of_a_bag_with_a_free_running_tcu(procs, tmp_path):
     from dct_sim.config import load_config
     from dct_sim.cosim import simulate
     ref = simulate(load_config(), macro_step_s=H_FAST).summary()
-    assert set(got) == set(ref)
+    assert set(got) == set(ref) | {"tcu"} and got["tcu"] == "tcu (free-running)"
     assert got["events"]["lockup_s"] is not None
     # the actuator's solenoid follows the first command after its 50 ms delay
     assert got["events"]["solenoid_on_s"] == pytest.approx(0.05, abs=0.02)

@@ -82,10 +82,15 @@ def bag_summary(path: str | os.PathLike, macro_step_s: float | None = None,
 def _problems(read: dict, steps: int) -> list[str]:
     out = []
     meta = read["metadata"]
-    recording = (meta.custom_data.get("recording", "") if meta is not None else "")
+    custom = meta.custom_data if meta is not None else {}
+    recording = custom.get("recording", "")
     if recording:
-        out.append(f"metadata.yaml says the recording was {recording.split(':')[0]} "
+        state = recording.split(";")[0]
+        state = state.split(":")[0] if state.startswith("in progress") else state
+        out.append(f"metadata.yaml says the recording was {state} "
                    "(the recorder did not close the bag)")
+    if custom.get("run"):
+        out.append(f"metadata.yaml says the run was {custom['run']}")
     if read["truncated"]:
         out.append(f"the file is cut short ({read['truncation_reason']}): only its complete "
                    "chunks were read")
