@@ -15,7 +15,6 @@ Parameters: ``config_file``, ``powertrain.*``, ``synchroniser.*``, ``vehicle.*``
 from __future__ import annotations
 
 import time
-from array import array
 
 import numpy as np
 
@@ -87,7 +86,7 @@ class PlantNode(LockstepNode):
         self.state = self.out = None
         self.clock = None
         self.recorder_progress = -1
-        self.lateness = array("d")
+        self.lateness: list[float] = []           # per period (a list: the heartbeat thread copies it)
         self.late_periods = 0
         self._t0_wall = 0.0
         self._stepping_wall_s = 0.0
@@ -177,7 +176,7 @@ class PlantNode(LockstepNode):
         lat = self.lateness
         msg.late_periods = self.late_periods
         if len(lat):
-            a = np.array(lat, dtype=float)         # a copy: the main thread appends
+            a = np.array(list(lat), dtype=float)   # a copy (list() is one step under the GIL)
             msg.lateness_p50_s, msg.lateness_p99_s = (float(x) for x in np.percentile(a, (50, 99)))
             msg.lateness_max_s = float(a.max())
         else:
