@@ -28,6 +28,7 @@ uint64 command_step
 builtin_interfaces/Time command_stamp
 # Multi-rate exchange: the piston force predicted over the exchange step at t_k + i*force_table_step_s
 # (chambers integrated ahead with the sleeve moving at sleeve_velocity_m_s); the plant interpolates
-# in time and adds force_velocity_gradient_n_s_m * (v - sleeve_velocity_m_s). Empty: piston_force_n held.
+# in time and corrects it for the sleeve velocity along the orifice law with the gradient
+# (docs/SYNCHRONISER.md). Empty: piston_force_n held, corrected linearly as above.
 float64 force_table_step_s
 float64[] force_table_n

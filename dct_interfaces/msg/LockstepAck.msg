@@ -1,6 +1,7 @@
 # Published by every lockstep participant on /dct/lockstep/ack.
-# KIND_JOIN: announces the participant (sent periodically while waiting for a run).
-# KIND_ACK: step `step` of run `run_id` is done and its outputs are published.
+# KIND_JOIN: announces the participant (every 0.2 s while waiting for a run; `note` = its token,
+#   `step` = how many of its outputs have not yet matched their readers).
+# KIND_ACK: the final step `step` of run `run_id` is done (per-step ACKs count as progress).
 # KIND_LEAVE: the participant is shutting down.
 std_msgs/Header header
 uint32 run_id

@@ -1,11 +1,12 @@
-# Published by `sim_clock` (the co-simulation master) on /dct/lockstep/tick to start step k,
-# together with /clock. Every lockstep participant computes step k and answers with
-# LockstepAck on /dct/lockstep/ack. The master starts step k+1 only when all have answered.
-std_msgs/Header header        # stamp = t_k
+# Published by `sim_clock` (the co-simulation master) on /dct/lockstep/tick: START a run (repeated
+# until every participant has started), RESEND (a stalled run: re-publish your latest outputs) or
+# STOP. There is no tick per step: participants compute step k when they hold its inputs
+# (dct_sim/nodes/protocol.py, docs/NODES.md).
+std_msgs/Header header        # stamp = t of `step`
 uint32 run_id                 # changes with every new sim_clock run
-uint64 step
-float64 macro_step_s          # t_k+1 - t_k
-bool final                    # last step of the run: participants reset after acknowledging it
+uint64 step                   # START: 0; RESEND: the plant's last step the master knows of
+float64 macro_step_s          # the exchange step H = t_k+1 - t_k (scenario.exchange_step_s)
+bool final                    # unused (the plant marks the last PlantState `final`)
 
 # The end condition of the run (dct_sim.cosim.RunClock): the plant marks the last PlantState final.
 float64 end_time_s
