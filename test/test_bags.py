@@ -60,10 +60,6 @@ def test_cdr_prefix_reads_header_run_and_step(frame, run_id, step, sec, nsec):
                                          type_name))
         p = cdr.stamped_prefix(data)
         assert (p.stamp_ns, p.run_id, p.step) == (sec * 10**9 + nsec, run_id, step)
-    tick = make("dct_interfaces/msg/LockstepTick", header=hdr, run_id=run_id, step=step,
-                macro_step_s=1e-4, final=True)
-    f = cdr.lockstep_tick(bytes(store.serialize_cdr(tick, "dct_interfaces/msg/LockstepTick")))
-    assert (f.run_id, f.step, f.macro_step_s, f.final) == (run_id, step, 1e-4, True)
     status = make("dct_interfaces/msg/RunStatus", header=hdr, run_id=run_id, step=step,
                   sim_time_s=0.5, state=2)
     s = cdr.run_status(bytes(store.serialize_cdr(status, "dct_interfaces/msg/RunStatus")))

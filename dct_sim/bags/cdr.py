@@ -75,27 +75,6 @@ def stamped_prefix(data: bytes) -> StampedPrefix:
     return StampedPrefix(sec * 1_000_000_000 + nsec, run_id, step, off + 8)
 
 
-class TickFields(NamedTuple):
-    stamp_ns: int
-    run_id: int
-    step: int
-    macro_step_s: float
-    final: bool
-
-
-def lockstep_tick(data: bytes) -> TickFields:
-    """Decode a serialized ``dct_interfaces/msg/LockstepTick``."""
-    le, max_align = _encapsulation(data)
-    p = stamped_prefix(data)
-    try:
-        off = _align(p.end, 8, max_align)
-        macro = _F64[le].unpack_from(data, off)[0]
-        final = bool(data[off + 8])
-    except (struct.error, IndexError) as err:
-        raise CdrError(str(err)) from None
-    return TickFields(p.stamp_ns, p.run_id, p.step, macro, final)
-
-
 class RunStatusFields(NamedTuple):
     run_id: int
     step: int

@@ -579,10 +579,6 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         """Extra condition before ``compute`` (default: none)."""
         return True
 
-    def fields(self, topic: str) -> tuple:
-        """Fixed fields of the held input ``topic`` of the current step."""
-        return self.flow.have[topic][0]
-
     # -- outputs ---------------------------------------------------------------------------
     def add_output(self, msg_type, topic: str):
         """A raw publisher; returns ``send(bytes)``, which publishes and keeps the bytes for a

@@ -121,12 +121,6 @@ def consumers(topic: str, roster: tuple[str, ...]) -> int:
     return sum(1 for role in roster if topic in inputs_of(role, tcu))
 
 
-def end_step(exchange_step_s: float, end_time_s: float) -> int:
-    """Last step index by the end time (``dct_sim.cosim.RunClock.n_max``)."""
-    import math
-    return int(math.floor(end_time_s / exchange_step_s + 1e-9))
-
-
 class StepInputs:
     """A participant's inputs by step: the ones of the current step k, early ones of later
     steps (at most :data:`PENDING_LIMIT` per topic) and the verdict on each offered message."""

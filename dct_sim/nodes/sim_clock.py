@@ -69,8 +69,8 @@ EXIT_NUMERICAL = 3            # a participant reported a numerical failure
 
 
 def exchange_step_of(scenario) -> float:
-    """The run's exchange step from the scenario (``exchange_step_s``, else ``macro_step_s``)."""
-    return getattr(scenario, "exchange_step_s", None) or scenario.macro_step_s
+    """The run's exchange step (``scenario.exchange_step_s``)."""
+    return scenario.exchange_step_s
 
 
 def _node_base():
