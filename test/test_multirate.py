@@ -342,7 +342,7 @@ def test_ros_parameter_old_name_sets_the_exchange_step():
 @pytest.mark.xfail(strict=True, reason="not met since the merge with the issue 11 contact mechanics: "
                    "the harmonic engine's lockup at the 1 ms exchange step is 0.33 ms from the 0.1 ms "
                    "exchange (0.31 ms from 1e-5 s; 0.62 ms before the one-sided piston force bound); "
-                   "every other event within 0.03 ms (/work/notes/integrate.md)")
+                   "every other event within 0.03 ms; docs/VALIDATION.md section 6)")
 def test_harmonic_lockup_at_one_ms_exchange_within_0p3_ms(runs):
     fine = runs[("harmonic", 1e-4, "tables")].summary()
     coarse = runs[("harmonic", 1e-3, "tables")].summary()

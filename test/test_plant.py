@@ -192,8 +192,7 @@ def test_events_and_peaks_converge_when_every_step_is_halved(runs, cfg, engine):
 
 @pytest.mark.xfail(strict=True, reason="not met since the merge with the multi-rate exchange: at the "
                    "1 ms exchange step the dog-flank impact torque changes by 8.5 % (mean) / 5.1 % "
-                   "(harmonic) when the internal steps are halved (docs/VALIDATION.md section 4, "
-                   "/work/notes/integrate.md)")
+                   "(harmonic) when the internal steps are halved (docs/VALIDATION.md section 4)")
 @pytest.mark.parametrize("engine", ["mean", "harmonic"])
 def test_engagement_torque_converges_when_every_step_is_halved(runs, cfg, engine):
     """Issue 11 target for the dog-flank impact torque: < 5 % from the default to the halved
