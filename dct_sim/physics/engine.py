@@ -461,14 +461,19 @@ class HarmonicEngine:
         return (t_u - t_0 - self.dp * u * self.mean_motored) / self.mean_heat
 
     # --- torque ------------------------------------------------------------
-    def torque(self, speed_rad_s: float, crank_angle_rad: float, throttle: float) -> float:
+    def _operating_point(self, speed_rad_s: float, throttle: float) -> tuple[float, float, float]:
+        """(intake pressure at IVC, heat-release scale, friction torque) at a speed and throttle:
+        the terms of the torque that do not depend on the crank angle."""
         j, fs = self.map.speed_weights(speed_rad_s)
         t_u = self.map.torque_at(j, fs, throttle)
         t_0 = self.map.torque_at(j, fs, 0.0)
         u = 0.0 if throttle < 0.0 else 1.0 if throttle > 1.0 else throttle
         p_ivc = self.p0 + self.dp * u
         q = (t_u - t_0 - self.dp * u * self.mean_motored) / self.mean_heat
-        friction = self.p0 * self.mean_motored - t_0
+        return p_ivc, q, self.p0 * self.mean_motored - t_0
+
+    def torque(self, speed_rad_s: float, crank_angle_rad: float, throttle: float) -> float:
+        p_ivc, q, friction = self._operating_point(speed_rad_s, throttle)
         x = wrap_crank_angle(crank_angle_rad) * self._inv_step
         k = int(x)
         if k >= self.n_steps:
@@ -530,13 +535,7 @@ class HarmonicEngine:
         k0 = math.floor(lo * self._inv_step) - TABLE_MARGIN_STEPS
         k1 = math.ceil(hi * self._inv_step) + TABLE_MARGIN_STEPS
         # torque() at the grid nodes, with the speed and throttle terms evaluated once
-        j, fs = self.map.speed_weights(speed_rad_s)
-        t_u = self.map.torque_at(j, fs, throttle)
-        t_0 = self.map.torque_at(j, fs, 0.0)
-        u = 0.0 if throttle < 0.0 else 1.0 if throttle > 1.0 else throttle
-        p_ivc = self.p0 + self.dp * u
-        q = (t_u - t_0 - self.dp * u * self.mean_motored) / self.mean_heat
-        friction = self.p0 * self.mean_motored - t_0
+        p_ivc, q, friction = self._operating_point(speed_rad_s, throttle)
         w2 = speed_rad_s * speed_rad_s
         n = self.n_steps
         tm, tq, tb, ti = self._tm, self._tq, self._tb, self._ti
