@@ -30,7 +30,8 @@ class StampedPrefix(NamedTuple):
     end: int          # offset just after ``step`` (absolute, including the 4-byte header)
 
 
-def _encapsulation(data: bytes) -> tuple[bool, int]:
+def encapsulation(data: bytes) -> tuple[bool, int]:
+    """(little endian?, maximum alignment) of a serialized message's CDR encapsulation."""
     if len(data) < 4:
         raise CdrError("serialized message shorter than its encapsulation header")
     kind = data[1] | (data[0] << 8)
@@ -49,7 +50,7 @@ def _align(offset: int, size: int, max_align: int) -> int:
 
 def stamp_ns(data: bytes) -> int:
     """``header.stamp`` (or ``Clock.clock``) in nanoseconds: both start the message."""
-    le, _ = _encapsulation(data)
+    le, _ = encapsulation(data)
     try:
         sec = _I32[le].unpack_from(data, 4)[0]
         nsec = _U32[le].unpack_from(data, 8)[0]
@@ -60,7 +61,7 @@ def stamp_ns(data: bytes) -> int:
 
 def stamped_prefix(data: bytes) -> StampedPrefix:
     """Header stamp, ``run_id`` and ``step`` of a message that starts with them."""
-    le, max_align = _encapsulation(data)
+    le, max_align = encapsulation(data)
     try:
         sec = _I32[le].unpack_from(data, 4)[0]
         nsec = _U32[le].unpack_from(data, 8)[0]
@@ -84,7 +85,7 @@ class RunStatusFields(NamedTuple):
 
 def run_status(data: bytes) -> RunStatusFields:
     """The leading fields of a serialized ``dct_interfaces/msg/RunStatus``."""
-    le, max_align = _encapsulation(data)
+    le, max_align = encapsulation(data)
     p = stamped_prefix(data)
     try:
         off = _align(p.end, 8, max_align)

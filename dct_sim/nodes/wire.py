@@ -5,7 +5,7 @@ A hot-path message (PlantState, EngineOutput, ActuatorOutput, ActuatorCommand) i
 ``header, run_id, step``, a block of fixed-size fields, then the variable-size fields (strings,
 sequences). :class:`Codec` derives the layout from the rosidl class (``get_fields_and_field_types``),
 so the bytes are exactly what ``rclpy.serialization.serialize_message`` would produce
-(``test/test_wire.py`` checks it field by field); rclpy publishes them with ``publish(bytes)`` and
+(``test/test_wire.py`` checks it, field by field, through rclpy's deserialization); rclpy publishes them with ``publish(bytes)`` and
 subscribers take them with ``take_message(..., raw=True)``. ``ros2 topic echo`` and the bag readers
 see ordinary messages.
 
@@ -22,6 +22,8 @@ from __future__ import annotations
 import struct
 
 import numpy as np
+
+from dct_sim.bags import cdr
 
 _PRIM = {  # rosidl type -> (struct code, size)
     "boolean": ("?", 1), "octet": ("B", 1), "byte": ("B", 1), "char": ("b", 1),
@@ -181,12 +183,10 @@ class Codec:
     def _encapsulation(self, data) -> tuple[bool, int]:
         if len(data) < 16:
             raise WireError(f"{self.msg_class.__name__}: {len(data)} bytes, too short")
-        kind = data[1] | (data[0] << 8)
-        if kind in (0x0000, 0x0001):
-            return kind == 0x0001, 8
-        if kind in (0x0006, 0x0007, 0x000A, 0x000B):
-            return kind in (0x0007, 0x000B), 4
-        raise WireError(f"{self.msg_class.__name__}: unknown CDR encapsulation 0x{kind:04x}")
+        try:
+            return cdr.encapsulation(data)
+        except cdr.CdrError as err:
+            raise WireError(f"{self.msg_class.__name__}: {err}") from None
 
     def decode_fixed(self, data) -> tuple:
         """``(stamp_ns, run_id, step, *fixed fields)``."""
