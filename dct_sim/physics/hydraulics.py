@@ -159,6 +159,21 @@ class Actuator:
             p2 = self._chamber_step(p2, p_src2, self.p.dead_volume_m3 - a * x, -a * v, h)
         return p1, p2
 
+    def _through_switchings(self, p1: float, p2: float, t: float, t_to: float, position_at,
+                            active: tuple, pending: list) -> tuple[float, float, tuple]:
+        """Integrate the chambers from t to t_to along the sleeve path ``position_at(t)``,
+        splitting the interval at every solenoid switching that falls due (taken off
+        ``pending``); returns the pressures and the solenoid states at t_to."""
+        while True:
+            t_switch = pending[0][0] if pending else math.inf
+            t_stop = min(t_switch, t_to)
+            p1, p2 = self._advance(p1, p2, position_at(t), position_at(t_stop), t_stop - t, active)
+            t = t_stop
+            if t_switch <= t_to:
+                active = pending.pop(0)[1:]
+            else:
+                return p1, p2, active
+
     # --- co-simulation interface ----------------------------------------------------------
     def initial(self, sleeve_position_m: float = 0.0) -> ActuatorState:
         pe = self.p.exhaust_pressure_pa
@@ -170,20 +185,13 @@ class Actuator:
         p1, p2 = state.chamber1_pressure_pa, state.chamber2_pressure_pa
         active, pending = state.active, list(state.pending)
         if state.time_s is not None:
-            t, x_old, x_new = state.time_s, state.sleeve_position_m, inputs.sleeve_position_m
-            span = t_new - t
-            # split the interval at every solenoid switching that falls inside it
-            while True:
-                t_switch = pending[0][0] if pending else math.inf
-                t_end = min(t_switch, t_new)
-                x_end = x_new if span <= 0 else x_old + (x_new - x_old) * (t_end - state.time_s) / span
-                x_start = x_old + (x_new - x_old) * (t - state.time_s) / span if span > 0 else x_new
-                p1, p2 = self._advance(p1, p2, x_start, x_end, t_end - t, active)
-                t = t_end
-                if t_switch <= t_new:
-                    active = pending.pop(0)[1:]
-                else:
-                    break
+            t_old, x_old, x_new = state.time_s, state.sleeve_position_m, inputs.sleeve_position_m
+            span = t_new - t_old
+
+            def position_at(t):            # the sleeve moved linearly from x_old to x_new
+                return x_old + (x_new - x_old) * (t - t_old) / span if span > 0 else x_new
+            p1, p2, active = self._through_switchings(p1, p2, t_old, t_new, position_at, active,
+                                                      pending)
         else:
             while pending and pending[0][0] <= t_new:
                 active = pending.pop(0)[1:]
@@ -229,20 +237,16 @@ class Actuator:
         step = horizon_s / n
         a = self.area_m2
         forces = [(p1 - p2) * a]
+        x_max = self.p.max_stroke_m
+
+        def position_at(t):                # extrapolated at its current velocity
+            return min(max(x0 + v * (t - t0), 0.0), x_max)
         t = t0
         for i in range(1, n + 1):
             t_i = t0 + i * step
-            while True:           # split the interval at switchings that fall inside it
-                t_switch = pending[0][0] if pending else math.inf
-                t_stop = min(t_switch, t_i)
-                x_a = min(max(x0 + v * (t - t0), 0.0), self.p.max_stroke_m)
-                x_b = min(max(x0 + v * (t_stop - t0), 0.0), self.p.max_stroke_m)
-                p1, p2 = self._advance(p1, p2, x_a, x_b, t_stop - t, active)
-                t = t_stop
-                if t_switch <= t_i:
-                    active = pending.pop(0)[1:]
-                else:
-                    break
+            p1, p2, active = self._through_switchings(p1, p2, t, t_i, position_at, active,
+                                                      pending)
+            t = t_i
             forces.append((p1 - p2) * a)
         return step, tuple(forces)
 
