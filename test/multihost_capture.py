@@ -24,7 +24,7 @@ def main(ifname: str, out: str) -> None:
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, lambda *_: stop.append(1))
     dirs = {d: {"frames": 0, "bytes": 0, "ethertypes": {}, "udp": 0, "rtps": 0, "other_udp": 0,
-                "fragments": 0,
+                "fragments": 0, "not_udp": {},
                 "rtps_ports": {}, "ip_pairs": set()} for d in ("out", "in")}
     print("capturing", flush=True)
     while not stop:
@@ -39,6 +39,11 @@ def main(ifname: str, out: str) -> None:
         d["bytes"] += len(frame)
         ethertype = struct.unpack_from("!H", frame, 12)[0]
         d["ethertypes"][f"0x{ethertype:04x}"] = d["ethertypes"].get(f"0x{ethertype:04x}", 0) + 1
+        if ethertype == 0x0800 and frame[14 + 9] != 17:     # the kernel's: IGMP reports of the
+            ihl = (frame[14] & 0x0F) * 4                    # multicast sockets, ICMP errors
+            key = {1: f"icmp{frame[14 + ihl]}", 2: "igmp"}.get(frame[14 + 9],
+                                                              f"proto{frame[14 + 9]}")
+            d["not_udp"][key] = d["not_udp"].get(key, 0) + 1
         if ethertype != 0x0800 or frame[14 + 9] != 17:      # IPv4 UDP only
             continue
         ihl = (frame[14] & 0x0F) * 4

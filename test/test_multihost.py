@@ -135,6 +135,16 @@ class TwoHosts:
         for child in reversed(self.procs.children):
             if child is not capture:
                 assert child.stop(signal.SIGINT, 5.0) is not None, child.describe()
+        # the kernel still sends the IGMP leave reports of the closed multicast sockets, the
+        # last ones after a random delay of up to 1 s: wait until the counters stand still
+        deadline, last, still_since = time.monotonic() + 10, None, time.monotonic()
+        while time.monotonic() < deadline:
+            now = self.counters()
+            if now != last:
+                last, still_since = now, time.monotonic()
+            elif time.monotonic() - still_since >= 2.0:
+                break
+            time.sleep(0.1)
         assert capture.stop(signal.SIGINT, 5.0) == 0, capture.describe()
         out = Path(capture.argv[-1])
         notes = self.procs.cleanup()
@@ -218,6 +228,10 @@ def assert_confined(hosts: TwoHosts, before: dict, after: dict, cap: dict, steps
         c = cap[direction]
         assert set(c["ethertypes"]) == {"0x0800"}, c          # IPv4 only: no ARP, no IPv6
         assert c["other_udp"] == 0 and c["rtps"] == c["udp"] >= n * steps, c
+        # every frame: an RTPS datagram, a later fragment of one, or the kernel's own answer to
+        # the nodes' sockets: IGMP membership reports, ICMP destination unreachable (type 3)
+        assert set(c["not_udp"]) <= {"igmp", "icmp3"}, c
+        assert c["frames"] == c["udp"] + c["fragments"] + sum(c["not_udp"].values()), c
         # the domain's well-known ports carry the discovery (the Fast DDS of our wheels also
         # sends RTPS to ports 7000, 7001, ..., one per participant, outside the port mapping)
         assert str(port0) in c["rtps_ports"] or str(port0 + 10) in c["rtps_ports"], \

@@ -152,7 +152,9 @@ def test_killed_node_is_named_and_the_bag_keeps_every_completed_step(procs, tmp_
         # beyond the first incomplete step (the status's step, from heartbeats, is no later)
         n = len(complete)
         assert complete == set(range(n)) and status.step <= n, (status.step, n)
-        assert max(bag.steps("/dct/plant/state", run_id)) <= n
+        # PlantState(n + 1) may be on file: the victim, killed in the middle of publishing its
+        # output of step n, can have delivered it to the plant but not to the recorder
+        assert max(bag.steps("/dct/plant/state", run_id)) <= n + 1
         assert any(s.state == STATE_FAILED for s in bag.statuses(run_id)), "FAILED not recorded"
     assert not nonfinite_messages(bag)
 
@@ -590,3 +592,20 @@ def test_validation_covers_every_float_field():
         assert doubles - exempt == set(FINITE_FIELDS[topic]), topic
         assert arrays == (set(PLANT_ARRAYS) if topic == T.PLANT_STATE else set()) | \
             set(TABLE_ARRAYS[topic]), topic
+
+
+def test_reject_log_throttles_and_reports_the_held_back_count_when_the_run_ends():
+    from dct_sim.nodes.validation import RejectLog
+    said: list[str] = []
+    log = RejectLog(said.append, period_s=3600.0)
+    for k in range(5):
+        log.note("/dct/plant/state", f"stamp {k} s in the future of step {k}")
+    log.note("/dct/engine/output", "non-finite torque_nm (nan)")
+    assert len(said) == 2 and "(" not in said[0].split(": ", 1)[1].split("future")[1]
+    log.flush()                                   # the run ended: 4 held back on one kind
+    assert len(said) == 3 and "4 more of this kind since the last warning" in said[2], said
+    assert said[2].startswith("rejected a /dct/plant/state message: stamp 4 s"), said[2]
+    log.flush()                                   # nothing more to say
+    assert len(said) == 3
+    log.note("/dct/plant/state", "stamp 9 s in the future of step 9")   # a new run warns at once
+    assert len(said) == 4

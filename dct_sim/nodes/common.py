@@ -679,6 +679,9 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
             del self._ended_runs[:-16]
         self.running = False
         self.flow.reset(None)
+        for log in (self._reject_log, self._foreign_log):
+            if log is not None:
+                log.flush()
         self.reset()
 
     def _on_status(self, msg, prefix: bytes = b"") -> None:

@@ -125,6 +125,7 @@ class RejectLog:
         self.warn, self.period_s = warn, period_s
         self._last: dict[tuple[str, str], float] = {}
         self._since: dict[tuple[str, str], int] = {}
+        self._why: dict[tuple[str, str], str] = {}
 
     def note(self, topic: str, why: str) -> None:
         kind = why.split(" (")[0].split(":")[0]
@@ -141,3 +142,14 @@ class RejectLog:
             self._since[key] = 0
         else:
             self._since[key] = n
+            self._why[key] = why
+
+    def flush(self) -> None:
+        """Report what was held back since each kind's last warning (called when a run ends),
+        so that no rejection goes unreported."""
+        for key, n in sorted(self._since.items()):
+            if n:
+                self.warn(f"rejected a {key[0]} message: {self._why[key]} ({n} more of this "
+                          "kind since the last warning; the run is over)")
+        self._since.clear()
+        self._last.clear()
