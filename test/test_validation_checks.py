@@ -12,7 +12,7 @@ NOMINAL = {
     "ring_release_s": 0.1375, "indexing_freq_hz": 1795.0,
     "stick_slip_harmonic": 2, "stick_slip_mean": 1, "piston_force_excess_n": -1.0,
     "event_change": 0.001, "sync_peak_change": 0.003, "ring_force_peak_change": 0.003,
-    "hub_force_peak_change": 0.01, "piston_peak_change": 0.005, "engagement_peak_change": 0.02,
+    "hub_force_peak_change": 0.01, "piston_peak_change": 0.005, "engagement_worst_change": 0.02,
     "open_freq_within": 12, "open_freq_median": 0.006, "open_damping_within": 10,
     "closed_freq_within": 11, "closed_freq_median": 0.003, "closed_damping_within": 10,
 }
@@ -26,7 +26,7 @@ PERTURBED = {
     "ring_release_s": 0.1551, "indexing_freq_hz": 1788.0 * 1.025,
     "stick_slip_harmonic": 1, "stick_slip_mean": 3, "piston_force_excess_n": 0.5,
     "event_change": 0.0051, "sync_peak_change": 0.021, "ring_force_peak_change": 0.051,
-    "hub_force_peak_change": 0.051, "piston_peak_change": 0.051, "engagement_peak_change": 0.051,
+    "hub_force_peak_change": 0.051, "piston_peak_change": 0.051, "engagement_worst_change": 0.051,
     "open_freq_within": 10, "open_freq_median": 0.031, "open_damping_within": 8,
     "closed_freq_within": 10, "closed_freq_median": 0.031, "closed_damping_within": 8,
 }

@@ -174,9 +174,10 @@ def timeline_section(cfg, results, out):
     out.write("The paper's lockup spike is 'over 300Nm' but, in its own words, 'developed numerically and "
               "heavily dependent on the time step' (Section 5.1). Ours is the dog-flank contact torque: "
               + ", ".join(f"{sums[n]['peak_engagement_torque_nm']:.0f} Nm ({n})" for n in results) +
-              ", the same order as the paper's figure (how far it is step-converged: section 4 and the "
-              "Checks table; it is the one peak that is not at the 1 ms exchange step); over the crank phases "
-              "it spreads widely (statistics below), because the impact speed depends on the phase of the "
+              ", the same order as the paper's figure. One run's figure is ill-conditioned (a 0.1 % change of the "
+              "supply pressure can double it); its well-conditioned form, the worst case over where the sleeve "
+              "teeth land on the dog teeth, is step-converged (section 4); over the crank phases it also "
+              "spreads widely (statistics below), because the impact speed depends on the phase of the "
               "1.8 kHz ringing when the gear reaches the flank. The first bump (ring contact) and the second "
               "(gear chamfers) are predictions of the contact stiffnesses of `synchroniser.contact`; the paper "
               "gives no figure for them.\n\n")
@@ -387,10 +388,9 @@ def convergence_section(cfg, out, m):
     levels = [tuple(v * f for v in base) for f in (2.0, 1.0, 0.5, 0.25)]
     keys = [k for k in EVENT_KEYS if k != "solenoid_on_s"]
     worst = {"event_change": 0.0, "sync_peak_change": 0.0, "ring_force_peak_change": 0.0,
-             "hub_force_peak_change": 0.0, "piston_peak_change": 0.0, "engagement_peak_change": 0.0}
+             "hub_force_peak_change": 0.0, "piston_peak_change": 0.0}
     peak_of = {"sync_peak_change": "peak_sync_torque_nm", "ring_force_peak_change": "peak_ring_contact_force_n",
-               "hub_force_peak_change": "peak_hub_contact_force_n", "piston_peak_change": "peak_piston_force_n",
-               "engagement_peak_change": "peak_engagement_torque_nm"}
+               "hub_force_peak_change": "peak_hub_contact_force_n", "piston_peak_change": "peak_piston_force_n"}
     for engine in ("mean", "harmonic"):
         sums = [simulate(with_steps(cfg, *lv), engine).summary() for lv in levels]
         ev = [sm["events"] for sm in sums]
@@ -427,6 +427,54 @@ def convergence_section(cfg, out, m):
         for name, key in peak_of.items():
             worst[name] = max(worst[name], abs(d[key] - h[key]) / abs(h[key]) if h[key] else math.inf)
     m.update(worst)
+    engagement_conditioning(cfg, out, m)
+
+
+def engagement_conditioning(cfg, out, m):
+    """Section 4's engagement torque: one run's figure is ill-conditioned; the worst case over the
+    tooth landing positions (dct_sim.analysis.engagement) is the converged output."""
+    from dct_sim.analysis import engagement as eg
+    out.write("### The engagement torque: one run against the worst case over the tooth landing\n\n")
+    out.write("One run's dog-flank impact torque is ill-conditioned: it depends on where the sleeve tooth "
+              "lands on the dog teeth and on the phase of the 1.8 kHz indexing ringing when the gear reaches a "
+              "flank, so a change far below any tolerance moves it a lot. Supply pressure changed by a "
+              "fraction, mean engine, default steps (`simulate` with `hydraulics.supply_pressure_pa` scaled):\n\n")
+    out.write("| supply pressure change | engagement torque (Nm) | lockup (ms) |\n|---|---|---|\n")
+    for rel in (0.0, 1e-4, -1e-3, 1e-3, 3e-3):
+        c = dataclasses.replace(cfg, hydraulics=dataclasses.replace(
+            cfg.hydraulics, supply_pressure_pa=cfg.hydraulics.supply_pressure_pa * (1.0 + rel)))
+        sm = simulate(c, "mean").summary()
+        out.write(f"| {rel * 100:+.2f} % | {sm['peak_engagement_torque_nm']:.1f} | "
+                  f"{fmt_ms(sm['events']['lockup_s'])} |\n")
+    n = eg.DEFAULT_POSITIONS
+    edge = float(eg.landing_offsets(cfg, n)[0])
+    out.write("\nThe paper says the same of its own figure (Section 5.1: 'heavily dependent on the time step'). "
+              "What a driveline engineer designs for is the worst case over where the teeth land, and that one "
+              f"is well-conditioned: {n} landing offsets evenly over one hub pitch "
+              "(`dct_sim.analysis.engagement.over_landing_positions`; from the command line, with the offsets "
+              f"rounded to a micro-radian, which moves single runs a little as the table above shows: "
+              f"`.venv/bin/dct-sim sweep --param {eg.LANDING_KEY}={edge:.6f}:{-edge:.6f}:{n} --out DIR`), "
+              "at the default and at the halved internal steps:\n\n")
+    out.write("| engine | steps | worst case (Nm) | median (Nm) | least (Nm) | change of the worst case |\n"
+              "|---|---|---|---|---|---|\n")
+    base = (cfg.scenario.plant_input_sub_step_s, cfg.scenario.plant_max_sub_step_s, cfg.hydraulics.sub_step_s)
+    change = 0.0
+    for engine in ("mean", "harmonic"):
+        rows = [eg.over_landing_positions(with_steps(cfg, *(v * f for v in base)), engine, n)
+                for f in (1.0, 0.5)]
+        worst = [eg.worst_case_nm(r) for r in rows]
+        rel = abs(worst[0] - worst[1]) / worst[1]
+        change = max(change, rel)
+        for label, r, w in zip(("default", "halved"), rows, worst):
+            t = r["peak_engagement_torque_nm"]
+            last = f"{rel * 100:.2f} %" if label == "halved" else "-"
+            out.write(f"| {engine} | {label} | {w:.1f} | {np.median(t):.1f} | {t.min():.1f} | {last} |\n")
+        m[f"engagement_worst_nm_{engine}"] = worst[0]
+    out.write(f"\nThe worst case, {m['engagement_worst_nm_mean']:.0f} Nm (mean engine) and "
+              f"{m['engagement_worst_nm_harmonic']:.0f} Nm (harmonic), is the figure to set beside the paper's "
+              "'over 300 Nm'; its change under step halving is the Checks table's convergence check of the "
+              "engagement torque. The single run's figure stays in the summaries, as that run's outcome.\n\n")
+    m["engagement_worst_change"] = change
 
 
 def coupling_section(cfg, out):

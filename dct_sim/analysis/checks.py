@@ -113,7 +113,8 @@ def validation_checks(m: dict) -> list[Check]:
     for key, label in (("ring_force_peak_change", "peak axial contact force at the ring (first bump)"),
                        ("hub_force_peak_change", "peak axial contact force at the gear chamfers (second bump)"),
                        ("piston_peak_change", "peak piston force"),
-                       ("engagement_peak_change", "peak engagement (dog-flank) torque")):
+                       ("engagement_worst_change", "worst-case engagement (dog-flank) torque over "
+                        "the tooth landing positions")):
         c.append(_check(f"{label} under step halving", (key,), m,
                         lambda r: f"{r * 100:.2f} %", f"< {PEAK_CONVERGENCE * 100:.0f} %",
                         lambda r: r < PEAK_CONVERGENCE))

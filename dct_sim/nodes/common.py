@@ -158,6 +158,13 @@ def _sigint(signum, frame):
     raise KeyboardInterrupt()
 
 
+def report_crashes() -> None:
+    """A crash in native code (rclpy, the DDS library) prints where each Python thread was
+    before the process dies, instead of a bare "exit -11"."""
+    import faulthandler
+    faulthandler.enable(file=sys.stderr, all_threads=True)
+
+
 def main_entry(factory: Callable, argv: list[str] | None = None, name: str = "",
                own_signals: bool = False) -> int:
     """``main()`` of a node: environment, signals, rclpy init, construct, spin, clean exit.
@@ -172,6 +179,7 @@ def main_entry(factory: Callable, argv: list[str] | None = None, name: str = "",
     node can still publish before it goes (sim_clock: its waits are short)."""
     from dct_sim.rosenv import apply_dds_defaults
     apply_dds_defaults(os.environ)
+    report_crashes()
     # before rclpy.init: rclpy's own handler chains to this one, so SIGTERM also interrupts
     # pure Python work (e.g. a long physics step) at once.
     signal.signal(signal.SIGTERM, _on_sigterm)

@@ -506,7 +506,9 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     from dct_sim.cli import default_ros_environment
+    from dct_sim.nodes.common import report_crashes
     default_ros_environment()
+    report_crashes()
     argv = list(sys.argv if argv is None else argv)
     stop = {"signal": None}
 
