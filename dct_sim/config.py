@@ -153,10 +153,26 @@ MAX_INT = 2 ** 63 - 1               # integers: 64-bit, as ROS parameters
 MAX_STEPS = 10_000_000              # steps of any *_step_s over end_time_s (paper: 40 000)
 
 
-class _Loader(yaml.SafeLoader):
+try:                                          # libyaml's parser: ~10x faster than PyYAML's
+    from yaml.cyaml import CParser as _CParser
+except ImportError:                           # PyYAML built without libyaml
+    _CParser = None
+
+
+class _Loader(*((yaml.composer.Composer, _CParser, yaml.constructor.SafeConstructor,
+                 yaml.resolver.Resolver) if _CParser is not None else (yaml.SafeLoader,))):
     """Safe loader that also reads YAML 1.2 floats such as 1e9 and 1.4e9 as numbers
     (PyYAML's YAML 1.1 rules would silently make them strings), and enforces the limits of
-    the module doc (nesting, aliases, duplicate keys, integer size)."""
+    the module doc (nesting, aliases, duplicate keys, integer size). The events come from
+    libyaml where PyYAML has it (every node reads its configuration at start-up: the pure-Python
+    parser took ~0.15 s of it); composing them stays in Python, for the checks below."""
+
+    if _CParser is not None:
+        def __init__(self, stream):
+            _CParser.__init__(self, stream)
+            yaml.constructor.SafeConstructor.__init__(self)
+            yaml.resolver.Resolver.__init__(self)
+            yaml.composer.Composer.__init__(self)
 
     source = "?"
     _depth = 0
@@ -226,6 +242,9 @@ def _read_yaml(path: Path, source: str) -> Any:
         mark = getattr(err, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark else "?"
         problem = getattr(err, "problem", None) or str(err).splitlines()[0]
+        if "nesting depth" in problem:      # libyaml's own limit (1000), above ours
+            raise ConfigError(str(path), where, "<nesting>",
+                              f"collections nested at most {MAX_NESTING} deep") from None
         raise ConfigError(str(path), where, problem, "valid YAML") from None
     except RecursionError:              # not reached with MAX_NESTING; never a traceback
         raise ConfigError(str(path), "?", "<nesting>", "less deeply nested YAML") from None

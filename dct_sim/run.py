@@ -36,6 +36,7 @@ PARTICIPANTS = ("engine", "actuator", "plant", "tcu", "recorder")
 STOP_GRACE_S = 2.0
 FIFO_NODES = ("engine", "actuator", "plant", "tcu", "sim_clock")
 MASTER_SILENCE_S = 5.0          # sim_clock publishes its status every 0.5 s
+CRASH_SIGNALS = (signal.SIGSEGV, signal.SIGBUS, signal.SIGABRT, signal.SIGILL)
 DEAD_GRACE_S = 3.0              # a child exited: sim_clock (watching its pid) ends the run
 PHASES = ("neutral", "detent", "free_fly_ring", "blocking", "unblocking", "free_fly_hub",
           "indexing", "locked")
@@ -145,6 +146,11 @@ class NodeSet:
                 self.children[n].wait(timeout=2.0)
             except subprocess.TimeoutExpired:
                 pass
+
+    def signal(self, names, sig: int) -> None:
+        """``sig`` to the groups of ``names`` that still run (no waiting)."""
+        for n in names:
+            self._signal(n, sig)
 
     def _signal(self, name: str, sig: int, even_if_done: bool = False) -> None:
         p = self.children[name]
@@ -293,6 +299,11 @@ class Timeline:
         self.parts.append((what, now - self.last))
         self.last = now
 
+    def once(self, what: str) -> None:
+        """:meth:`mark`, unless ``what`` was marked already."""
+        if all(what != w for w, _ in self.parts):
+            self.mark(what)
+
     def lines(self) -> list[str]:
         total = self.last - self.t0
         return [f"  {what:<44s} {dt:6.2f} s" for what, dt in self.parts] + \
@@ -308,14 +319,13 @@ def _preexec_fifo(priority: int):
 def run(args) -> int:
     from dct_sim import rosenv
     from dct_sim.config import load_config
-    from dct_sim.nodes.sim_clock import exchange_step_of
     timeline = Timeline(_T_IMPORT)
     timeline.mark("imports (dct_sim, rclpy not yet)")
     config_path = Path(args.config).resolve() if args.config else None
     config = load_config(config_path)               # refuse a bad config before anything runs
     sc = config.scenario
     engine = args.engine or sc.engine_model
-    h = args.macro_step if args.macro_step is not None else exchange_step_of(sc)
+    h = args.macro_step if args.macro_step is not None else sc.exchange_step_s
     if not (0 < h <= 1e-2):
         raise UserError(f"--exchange-step {h}: expected a step in (0, 0.01] s")
     if h > sc.end_time_s:
@@ -399,14 +409,20 @@ def run(args) -> int:
     nodes = NodeSet(env, log_dir, fifo)
     old_handlers = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     watcher = None
+    restarted: set[str] = set()          # nodes started again after a crash in start-up
     t_start = time.monotonic()
     timeline.mark("domain choice")
     try:
-        for name, params in plan.items():
+        def start(name: str) -> None:
+            params = plan[name]
             if name == "sim_clock":                  # it watches the participants' processes
                 params = params + ["participant_pids:=[" + ",".join(
-                    f"{n}={p.pid}" for n, p in nodes.children.items()) + "]"]
+                    f"{n}={p.pid}" for n, p in nodes.children.items() if n != "sim_clock")
+                    + "]"]
             nodes.start(name, _argv(name, env, params))
+
+        for name in plan:
+            start(name)
         timeline.mark("node processes started")
         watcher = StatusWatcher()
         timeline.mark("status watcher (rclpy import and init)")
@@ -416,12 +432,32 @@ def run(args) -> int:
         failure = None
         died_at = None
         waited_tcu = False
+        released: list[str] = []
         while True:
             watcher.spin(0.05)
             codes = nodes.poll()
+            crashed = [n for n, c in codes.items() if -c in CRASH_SIGNALS and n != "recorder"
+                       and n not in restarted and n not in released]
+            if crashed and watcher.first_running is None and (
+                    watcher.last is None or watcher.last.state == watcher.RS.STATE_WAITING):
+                # a crash in native code (the DDS library) while starting up, before any run:
+                # nothing is lost; start it again, once, and sim_clock with it (it watches pids)
+                failure = _restart_crashed(nodes, crashed, start, watcher)
+                if failure is not None:
+                    break
+                restarted.update(crashed)
+                continue
             if "sim_clock" in codes:
                 break
-            dead = {n: c for n, c in codes.items() if n != "recorder" or c != 0}
+            if not released and watcher.final is not None and \
+                    watcher.final.state == watcher.RS.STATE_DONE and \
+                    (nodes.final_progress(h) or "").lstrip().startswith("done"):
+                # our sim_clock has said "done" (its log, not only a status anyone could send):
+                # the participants are idle; they stop while sim_clock and the recorder finish
+                released = [n for n in nodes.children if n not in ("sim_clock", "recorder")]
+                nodes.signal(released, signal.SIGINT)
+            dead = {n: c for n, c in codes.items()
+                    if (n != "recorder" or c != 0) and n not in released}
             if dead and died_at is None:
                 died_at = time.monotonic()           # sim_clock sees it too, names it and ends
             if dead and time.monotonic() - died_at > DEAD_GRACE_S:
@@ -443,17 +479,18 @@ def run(args) -> int:
                       f"(docs/TCU_CONTRACT.md; up to {args.join_timeout:g} s) on "
                       f"ROS_DOMAIN_ID={env['ROS_DOMAIN_ID'] if 'ROS_DOMAIN_ID' in env else 0}",
                       file=sys.stderr, flush=True)
-            if watcher.first_running is not None and timeline.parts[-1][0].startswith("status"):
-                timeline.mark("discovery: every participant joined")
+            if watcher.last is not None:
+                timeline.once("node start-up, until sim_clock's first status")
+            if watcher.first_running is not None:
+                timeline.once("discovery: every participant joined")
             if not args.quiet and now - last_line >= 0.5:
                 last_line = now
                 line = _progress(watcher, n_max, h)
                 if line:
                     print(line, file=sys.stderr, flush=True)
-        if watcher.first_running is not None and not timeline.parts[-1][0].startswith("run"):
-            if timeline.parts[-1][0].startswith("status"):
-                timeline.mark("discovery: every participant joined")
-            timeline.mark("run (lockstep)")
+        if watcher.first_running is not None:
+            timeline.once("discovery: every participant joined")
+        timeline.mark("run (lockstep), until sim_clock ended")
         if failure is not None:
             nodes.stop(["sim_clock"], grace_s=1.0)  # it says FAILED; the recorder closes the bag
         # sim_clock is done (or something failed): let the recorder close the bag (after a
@@ -502,6 +539,9 @@ def run(args) -> int:
             rosenv.release_domain_id(domain_id)
     code = _report(args, nodes, codes, status, out, engine, h, wall, summary_path, log_dir,
                    failure)
+    if code == 0 and not restarted:   # the node logs are named only when something failed
+        import shutil
+        shutil.rmtree(log_dir, ignore_errors=True)
     timeline.mark("summary from the bag")
     if args.verbose:
         print("where the time went:", file=sys.stderr)
@@ -515,6 +555,33 @@ def _stop_on_signal(nodes) -> None:
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, signal.SIG_IGN)
     nodes.stop()
+
+
+def _restart_crashed(nodes, crashed: list[str], start, watcher) -> str | None:
+    """Restart nodes that crashed before any run began (their logs kept as <name>.crash.log),
+    and sim_clock after them with the new pids. None, or the failure if that was not possible
+    (sim_clock had started a run meanwhile)."""
+    for name in crashed:
+        code = nodes.children[name].returncode
+        log = nodes.logs[name]
+        kept = log.with_suffix(".crash.log")
+        try:
+            log.replace(kept)
+        except OSError:
+            kept = log
+        print(f"dct-sim run: warning: {name} crashed while starting (killed by signal {-code}, "
+              f"in native code: the DDS library; log {kept}); starting it again, once",
+              file=sys.stderr, flush=True)
+    if "sim_clock" not in crashed:
+        nodes.stop(["sim_clock"], grace_s=2.0)
+    watcher.spin(0.05)
+    if watcher.first_running is not None or "recorder" in nodes.poll():
+        return (", ".join(f"{n} (killed by signal {-nodes.children[n].returncode})"
+                          for n in crashed) + ", just as the run started")
+    for name in [n for n in crashed if n != "sim_clock"] + ["sim_clock"]:
+        start(name)
+    watcher.heard = time.monotonic()             # the new master's silence counts from now
+    return None
 
 
 def _child_failure(dead: dict, watcher) -> str:

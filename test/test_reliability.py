@@ -159,6 +159,34 @@ def test_killed_node_is_named_and_the_bag_keeps_every_completed_step(procs, tmp_
     assert not nonfinite_messages(bag)
 
 
+@pytest.mark.parametrize("victim", ["plant", "sim_clock"])
+def test_a_crash_while_starting_is_restarted_once_and_the_run_completes(procs, tmp_path, victim):
+    """A node that crashes in native code before any run began (the DDS library has done so,
+    rarely, under load: SIGSEGV during discovery) is started again, once, with a warning that
+    names it and keeps its log; the run then completes and equals the reference."""
+    out = tmp_path / "bag"
+    run = procs.start([DCT_SIM, "run", "--quiet", "--out", str(out), "--summary-json",
+                       str(tmp_path / "summary.json")], name="dct-sim-run")
+    assert wait_until(lambda: any(f"dct-sim-{victim} " in c + " " for c in _kids(run.pid).values()),
+                      20), run.describe()
+    pid = _node_pid(run.pid, victim)
+    time.sleep(0.2)
+    os.kill(pid, signal.SIGSEGV)                 # as a crash in native code would end it
+    assert run.wait(120) == 0, run.describe()
+    err = run.stderr()
+    warnings = [x for x in err.splitlines() if "crashed while starting" in x]
+    assert len(warnings) == 1 and f"{victim} crashed while starting (killed by signal 11" in \
+        warnings[0], err
+    kept = Path(re.search(r"log (\S+\.crash\.log)", warnings[0]).group(1))
+    assert kept.exists(), kept
+    assert no_traceback([run.stdout()])
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    from dct_sim.config import load_config
+    from dct_sim.cosim import simulate
+    ref = simulate(load_config()).summary()
+    assert summary["events"] == ref["events"]
+
+
 def test_hung_node_is_named_and_stopped(procs, tmp_path, ros_observer):
     """A participant that is stopped (SIGSTOP) is named at once (sim_clock watches the
     participants' processes), and `dct-sim run` still ends every node (SIGKILL after the grace
