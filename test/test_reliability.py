@@ -187,6 +187,52 @@ def test_a_crash_while_starting_is_restarted_once_and_the_run_completes(procs, t
     assert summary["events"] == ref["events"]
 
 
+def test_a_killed_master_leaves_hand_started_nodes_ready_for_a_new_one(procs, tmp_path,
+                                                                        ros_observer):
+    """Nodes started by hand, sim_clock killed inside a run: after MASTER_SILENCE_S without a
+    word from it every participant abandons the run and joins again, and the recorder closes the
+    bag as cut short, saying why; a new sim_clock then runs normally, into the next bag, and that
+    run equals the monolithic reference."""
+    from dct_sim.nodes.common import MASTER_SILENCE_S
+    nodes = {n: start_node(procs, n) for n in ("engine", "actuator", "plant", "tcu")}
+    bag = tmp_path / "bag"
+    rec = start_recorder(procs, bag, "after_final:=continue")
+    log = StatusLog(ros_observer)
+    try:
+        clock1 = start_node(procs, "sim_clock", f"config_file:={SOAK}", label="sim_clock_1")
+        got = log.wait(lambda m: m.state == STATE_RUNNING and m.step >= 300, 90)
+        assert got is not None, clock1.describe()
+    finally:
+        log.close()
+    os.kill(clock1.pid, signal.SIGKILL)
+    t_kill = time.monotonic()
+    assert clock1.wait(5) == -signal.SIGKILL
+    assert wait_until(lambda: all("run abandoned" in n.stderr() for n in nodes.values()),
+                      MASTER_SILENCE_S + 20), {n: c.stderr()[-400:] for n, c in nodes.items()}
+    assert time.monotonic() - t_kill >= MASTER_SILENCE_S - 1.0
+    assert wait_until(lambda: "closing the bag" in rec.stderr(), 10), rec.describe()
+    clock2 = start_node(procs, "sim_clock", label="sim_clock_2")     # the paper scenario
+    assert clock2.wait(120) == 0, clock2.describe()
+    assert all(n.running() for n in nodes.values()) and rec.running()
+    first = read_bag(bag)
+    assert first.finalized
+    custom = first.metadata["rosbag2_bagfile_information"].get("custom_data") or {}
+    assert "no word from its sim_clock" in str(custom), custom
+    second = bag.parent / "bag_2"                               # the next bag (docs/RECORDING.md)
+    assert wait_until(lambda: (second / "metadata.yaml").exists() and read_bag(second).finalized,
+                      15), sorted(p.name for p in bag.parent.iterdir())
+    import numpy as np
+    from dct_sim.bags.series import series_from_bag
+    from dct_sim.config import load_config
+    from dct_sim.cosim import simulate
+    ref = simulate(load_config())
+    series = series_from_bag(second, macro_step_s=ref.macro_step_s)
+    assert len(series) == len(ref.series)
+    for name in ref.series.dtype.names:
+        assert np.array_equal(series[name], ref.series[name], equal_nan=True), name
+    assert no_traceback([n.stderr() for n in nodes.values()] + [rec.stderr(), clock2.stderr()])
+
+
 def test_hung_node_is_named_and_stopped(procs, tmp_path, ros_observer):
     """A participant that is stopped (SIGSTOP) is named at once (sim_clock watches the
     participants' processes), and `dct-sim run` still ends every node (SIGKILL after the grace

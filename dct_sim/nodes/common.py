@@ -37,6 +37,8 @@ from typing import Callable
 
 HOT_TIMEOUT_S = 0.02      # a hot wait that long with nothing: wait on everything once
 IDLE_WAIT_S = 0.2
+MASTER_SILENCE_S = 10.0   # inside a run, no status or tick from its sim_clock that long: the run
+                          # is abandoned (killed master); longer than `dct-sim run`'s 5 s watchdog
 MATCH_TIMEOUT_S = 3.0     # at the start of a run, for the readers of our outputs to match
 DISCOVERY_RANGE_VAR = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 
@@ -327,6 +329,8 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         self._prestart: dict[int, list] = {}    # run -> [(topic, step, payload, prefix)]
         self._producers: dict[str, bytes] = {}  # input topic -> GUID prefix of its roster producer
         self._master = b""                      # GUID prefix of the run's sim_clock
+        self._master_heard = 0.0                # when it last published (a status, a tick)
+        self._master_lost: int | None = None    # run whose master went silent (heartbeat thread)
         self._allowed: set[bytes] = set()       # the master and the roster's processes
         self.foreign = 0                        # messages of outsiders dropped in this run
         self.foreign_last = ""
@@ -505,7 +509,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
                     self.foreign_message(self._topics.LOCKSTEP_TICK, prefix)
                     return
                 self._end_run()
-            self._master = prefix
+            self._master, self._master_heard = prefix, time.monotonic()
             self._allowed = {prefix} | {p for p, _ in ids.values()}
             self._producers = {t: ids[r][0] for t, r in P.PRODUCER.items() if r in ids}
             self._start_run(P.RunSpec(msg.run_id, msg.macro_step_s, msg.end_time_s,
@@ -515,6 +519,8 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         if msg.run_id == self.run_id and prefix != self._master:
             self.foreign_message(self._topics.LOCKSTEP_TICK, prefix)
             return
+        if prefix == self._master:
+            self._master_heard = time.monotonic()
         if cmd == P.RESEND and msg.run_id == self.run_id:
             for publish, data, *_ in self._outputs:
                 if data is not None:
@@ -673,6 +679,8 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
     def _beat(self) -> None:
         if self.running:               # HEARTBEAT.step: steps completed = the next one to do
             self._send_ack(self.P.HEARTBEAT, self.run_id, self.completed + 1)
+            if time.monotonic() - self._master_heard > MASTER_SILENCE_S:
+                self._master_lost = self.run_id          # the main loop abandons the run
         else:                          # JOIN.step: outputs not yet matched to a full roster
             self._send_ack(self.P.JOIN, 0, self._unmatched(), self.token)
 
@@ -680,6 +688,15 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         full = self.P.ROLES
         return sum(1 for _, _, pub, topic in self._outputs
                    if pub.get_subscription_count() < self.P.consumers(topic, full))
+
+    def _abandon_if_master_lost(self) -> None:
+        lost, self._master_lost = self._master_lost, None
+        if lost is not None and self.running and lost == self.run_id:
+            self.get_logger().warning(
+                f"run {lost}: no word from its sim_clock for "
+                f"{time.monotonic() - self._master_heard:.0f} s (killed or hung?); run abandoned, "
+                "waiting for a new one")
+            self._end_run()
 
     def _end_run(self) -> None:
         if self.run_id is not None and self.run_id not in self._ended_runs:
@@ -694,6 +711,8 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
 
     def _on_status(self, msg, prefix: bytes = b"") -> None:
         RS = self._status_cls
+        if prefix == self._master:
+            self._master_heard = time.monotonic()
         if msg.run_id == self.run_id and self.running and msg.state in (
                 RS.STATE_DONE, RS.STATE_FAILED):
             if prefix not in self._allowed:
@@ -743,6 +762,8 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         self._heartbeat.start()
         try:
             while True:
+                if self._master_lost is not None:
+                    self._abandon_if_master_lost()
                 if self._hot_ok() and spin_once(HOT_TIMEOUT_S, True):
                     continue
                 spin_once(IDLE_WAIT_S)

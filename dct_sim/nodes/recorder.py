@@ -54,7 +54,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from dct_sim import topics as T
-from dct_sim.nodes.common import shutdown_node
+from dct_sim.nodes.common import MASTER_SILENCE_S, shutdown_node
 from dct_sim.bags import cdr
 
 PARTICIPANT = "recorder"
@@ -148,6 +148,8 @@ class Recorder:
         self.finished_runs: set[int] = set()   # their late messages are not counted
         self.final_acked_at: float | None = None
         self.final_run: int | None = None
+        self.master = b""                         # GUID prefix of the run's sim_clock
+        self.master_heard = 0.0                   # when it last published (a status, a tick)
         self.done = False           # finished (after_final=exit): main loop ends
         self.waiting = True
         self._finish_requested = False
@@ -266,7 +268,10 @@ class Recorder:
                 return
             if cid is not None:
                 self._write(cid, tick.stamp_ns, data, info)
-            self._on_tick(data, self.P.guid_prefix(info))
+            guid = self.P.guid_prefix(info)
+            if guid == self.master:
+                self.master_heard = time.monotonic()
+            self._on_tick(data, guid)
             return
         else:
             try:
@@ -274,9 +279,11 @@ class Recorder:
                 stamp = prefix.stamp_ns
             except cdr.CdrError:
                 stamp = self.last_clock_ns
-        if topic == T.RUN_STATUS:
-            self._on_status(data)
         guid = self.P.guid_prefix(info)
+        if topic == T.RUN_STATUS:
+            if guid == self.master:
+                self.master_heard = time.monotonic()
+            self._on_status(data)
         if prefix is not None and self.lockstep and prefix.run_id == self.run_id and \
                 topic in self.producers and guid != self.producers[topic]:
             self._quarantine(topic, stamp, data, info, guid)  # claims our run, not from its roster
@@ -370,6 +377,7 @@ class Recorder:
                 self._open_bag(f"{self.base_path}_{self.bag_index}")
                 self.log.info(f"run {tick.run_id} goes to {self.writer.path}")
         self.run_id, self.h = tick.run_id, tick.macro_step_s
+        self.master, self.master_heard = guid, time.monotonic()
         tcu_lockstep = "tcu" in tick.roster
         self.run_expected = frozenset(t for t in self.P.inputs_of("recorder", tcu_lockstep)
                                       if t in self.expected)
@@ -475,6 +483,14 @@ class Recorder:
         now = time.monotonic()
         if self.writer is not None and not self.writer.closed:
             self.writer.poll()
+        if self.lockstep and self.run_id is not None and self.final_acked_at is None and \
+                self.final_run != self.run_id and now - self.master_heard > MASTER_SILENCE_S:
+            # inside a run, its sim_clock silent (killed?): close the bag as cut short, saying so
+            self.run_failed = (f"run {self.run_id}: no word from its sim_clock for "
+                               f"{now - self.master_heard:.0f} s (killed or hung?)")
+            self.log.warning(self.run_failed + "; closing the bag")
+            self.final_run, self.final_acked_at = self.run_id, now
+            self._finish_requested = True
         if self.final_acked_at is not None and (
                 self._finish_requested or now - self.final_acked_at >= self.final_linger_s):
             self.drain()

@@ -108,8 +108,9 @@ class SimClock(_node_base()):  # type: ignore[misc]
                                 lambda v: 0 <= v <= 0xFFFFFFFF)
         self.settle_s = node_parameter(p, "settle_s", 0.3, "a number of seconds >= 0",
                                        lambda v: v >= 0)
-        self.status_period_s = node_parameter(p, "status_period_s", 0.5,
-                                              "a positive number of seconds", lambda v: v > 0)
+        self.status_period_s = node_parameter(
+            p, "status_period_s", 0.5, "a number of seconds in (0, 2] (participants abandon a "
+            "run after 10 s without a status)", lambda v: 0 < v <= 2.0)
         pids = node_parameter(
             p, "participant_pids", [""], "a list of name=pid (dct-sim run sets it)",
             lambda v: all(x == "" or ("=" in x and x.rsplit("=", 1)[1].isdigit()) for x in v),
