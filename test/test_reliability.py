@@ -189,11 +189,11 @@ def test_a_crash_while_starting_is_restarted_once_and_the_run_completes(procs, t
 
 def test_a_killed_master_leaves_hand_started_nodes_ready_for_a_new_one(procs, tmp_path,
                                                                         ros_observer):
-    """Nodes started by hand, sim_clock killed inside a run: after MASTER_SILENCE_S without a
+    """Nodes started by hand, sim_clock killed inside a run: after MASTER_LOST_AFTER_S without a
     word from it every participant abandons the run and joins again, and the recorder closes the
     bag as cut short, saying why; a new sim_clock then runs normally, into the next bag, and that
     run equals the monolithic reference."""
-    from dct_sim.nodes.common import MASTER_SILENCE_S
+    from dct_sim.nodes.common import MASTER_LOST_AFTER_S
     nodes = {n: start_node(procs, n) for n in ("engine", "actuator", "plant", "tcu")}
     bag = tmp_path / "bag"
     rec = start_recorder(procs, bag, "after_final:=continue")
@@ -208,8 +208,8 @@ def test_a_killed_master_leaves_hand_started_nodes_ready_for_a_new_one(procs, tm
     t_kill = time.monotonic()
     assert clock1.wait(5) == -signal.SIGKILL
     assert wait_until(lambda: all("run abandoned" in n.stderr() for n in nodes.values()),
-                      MASTER_SILENCE_S + 20), {n: c.stderr()[-400:] for n, c in nodes.items()}
-    assert time.monotonic() - t_kill >= MASTER_SILENCE_S - 1.0
+                      MASTER_LOST_AFTER_S + 20), {n: c.stderr()[-400:] for n, c in nodes.items()}
+    assert time.monotonic() - t_kill >= MASTER_LOST_AFTER_S - 1.0
     assert wait_until(lambda: "closing the bag" in rec.stderr(), 10), rec.describe()
     clock2 = start_node(procs, "sim_clock", label="sim_clock_2")     # the paper scenario
     assert clock2.wait(120) == 0, clock2.describe()

@@ -427,12 +427,13 @@ def convergence_section(cfg, out, m):
         for name, key in peak_of.items():
             worst[name] = max(worst[name], abs(d[key] - h[key]) / abs(h[key]) if h[key] else math.inf)
     m.update(worst)
-    engagement_conditioning(cfg, out, m)
+    engagement_conditioning(cfg, out, m, levels[1], levels[2])
 
 
-def engagement_conditioning(cfg, out, m):
+def engagement_conditioning(cfg, out, m, default_steps, halved_steps):
     """Section 4's engagement torque: one run's figure is ill-conditioned; the worst case over the
-    tooth landing positions (dct_sim.analysis.engagement) is the converged output."""
+    tooth landing positions (dct_sim.analysis.engagement) is the converged output, at the
+    default and at the halved internal steps (``with_steps`` arguments)."""
     from dct_sim.analysis import engagement as eg
     out.write("### The engagement torque: one run against the worst case over the tooth landing\n\n")
     out.write("One run's dog-flank impact torque is ill-conditioned: it depends on where the sleeve tooth "
@@ -457,11 +458,10 @@ def engagement_conditioning(cfg, out, m):
               "at the default and at the halved internal steps:\n\n")
     out.write("| engine | steps | worst case (Nm) | median (Nm) | least (Nm) | change of the worst case |\n"
               "|---|---|---|---|---|---|\n")
-    base = (cfg.scenario.plant_input_sub_step_s, cfg.scenario.plant_max_sub_step_s, cfg.hydraulics.sub_step_s)
     change = 0.0
     for engine in ("mean", "harmonic"):
-        rows = [eg.over_landing_positions(with_steps(cfg, *(v * f for v in base)), engine, n)
-                for f in (1.0, 0.5)]
+        rows = [eg.over_landing_positions(with_steps(cfg, *steps), engine, n)
+                for steps in (default_steps, halved_steps)]
         worst = [eg.worst_case_nm(r) for r in rows]
         rel = abs(worst[0] - worst[1]) / worst[1]
         change = max(change, rel)

@@ -37,8 +37,8 @@ from typing import Callable
 
 HOT_TIMEOUT_S = 0.02      # a hot wait that long with nothing: wait on everything once
 IDLE_WAIT_S = 0.2
-MASTER_SILENCE_S = 10.0   # inside a run, no status or tick from its sim_clock that long: the run
-                          # is abandoned (killed master); longer than `dct-sim run`'s 5 s watchdog
+MASTER_LOST_AFTER_S = 10.0  # inside a run, no status or tick from its sim_clock that long: the
+                            # run is abandoned (killed master); longer than `dct-sim run`'s 5 s
 MATCH_TIMEOUT_S = 3.0     # at the start of a run, for the readers of our outputs to match
 DISCOVERY_RANGE_VAR = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 
@@ -679,7 +679,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
     def _beat(self) -> None:
         if self.running:               # HEARTBEAT.step: steps completed = the next one to do
             self._send_ack(self.P.HEARTBEAT, self.run_id, self.completed + 1)
-            if time.monotonic() - self._master_heard > MASTER_SILENCE_S:
+            if time.monotonic() - self._master_heard > MASTER_LOST_AFTER_S:
                 self._master_lost = self.run_id          # the main loop abandons the run
         else:                          # JOIN.step: outputs not yet matched to a full roster
             self._send_ack(self.P.JOIN, 0, self._unmatched(), self.token)

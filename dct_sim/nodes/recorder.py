@@ -54,7 +54,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from dct_sim import topics as T
-from dct_sim.nodes.common import MASTER_SILENCE_S, shutdown_node
+from dct_sim.nodes.common import MASTER_LOST_AFTER_S, shutdown_node
 from dct_sim.bags import cdr
 
 PARTICIPANT = "recorder"
@@ -484,7 +484,7 @@ class Recorder:
         if self.writer is not None and not self.writer.closed:
             self.writer.poll()
         if self.lockstep and self.run_id is not None and self.final_acked_at is None and \
-                self.final_run != self.run_id and now - self.master_heard > MASTER_SILENCE_S:
+                self.final_run != self.run_id and now - self.master_heard > MASTER_LOST_AFTER_S:
             # inside a run, its sim_clock silent (killed?): close the bag as cut short, saying so
             self.run_failed = (f"run {self.run_id}: no word from its sim_clock for "
                                f"{now - self.master_heard:.0f} s (killed or hung?)")

@@ -31,7 +31,8 @@ import random
 import sys
 import time
 
-from dct_sim.nodes.common import Spinner, Terminated, main_entry, set_stamp, use_sim_time
+from dct_sim.nodes.common import (MASTER_LOST_AFTER_S, Spinner, Terminated, main_entry,
+                                   set_stamp, use_sim_time)
 from dct_sim.nodes import protocol as P
 from dct_sim.ros_params import NODE_SECTIONS, declare_config, node_parameter
 
@@ -66,11 +67,6 @@ def _pid_map(values) -> dict[str, int]:
         out[name] = int(pid)
     return out
 EXIT_NUMERICAL = 3            # a participant reported a numerical failure
-
-
-def exchange_step_of(scenario) -> float:
-    """The run's exchange step (``scenario.exchange_step_s``)."""
-    return scenario.exchange_step_s
 
 
 def _node_base():
@@ -110,7 +106,7 @@ class SimClock(_node_base()):  # type: ignore[misc]
                                        lambda v: v >= 0)
         self.status_period_s = node_parameter(
             p, "status_period_s", 0.5, "a number of seconds in (0, 2] (participants abandon a "
-            "run after 10 s without a status)", lambda v: 0 < v <= 2.0)
+            f"run after {MASTER_LOST_AFTER_S:g} s without a status)", lambda v: 0 < v <= 2.0)
         pids = node_parameter(
             p, "participant_pids", [""], "a list of name=pid (dct-sim run sets it)",
             lambda v: all(x == "" or ("=" in x and x.rsplit("=", 1)[1].isdigit()) for x in v),
@@ -120,7 +116,7 @@ class SimClock(_node_base()):  # type: ignore[misc]
         self.config = declare_config(p, NODE_SECTIONS["sim_clock"], extra=OWN_PARAMS)
         use_sim_time(self)
         self.run_id = run_id or random.SystemRandom().randrange(1, 0xFFFFFFFF)
-        self.h = exchange_step_of(self.config.scenario)
+        self.h = self.config.scenario.exchange_step_s
         self._RS = RunStatus
         self._clock_pub = self.create_publisher(Clock, topics.CLOCK, topics.qos_for(topics.CLOCK))
         self._tick_pub = self.create_publisher(LockstepTick, topics.LOCKSTEP_TICK,
