@@ -138,9 +138,11 @@ def mode(physics: bool, steps: int, runs: int, fifth: str, env: dict, work: Path
             pids = [p.pid for p in nodes] + ([rec.pid] if rec else [])
             time.sleep(3.0)                # the recorder's start-up is not a step's cost
             cpu0 = cpu_seconds(pids)
+            each0 = [cpu_seconds([pid]) for pid in pids]
             clock = start("sim_clock", params, env, work)
             clock.wait(timeout=600)
             cpu1 = cpu_seconds(pids)
+            each1 = [cpu_seconds([pid]) for pid in pids]
             text = (work / "sim_clock.log").read_text()
             m = RATE.search(text)
             if clock.returncode != 0 or not m:
@@ -166,6 +168,9 @@ def mode(physics: bool, steps: int, runs: int, fifth: str, env: dict, work: Path
             print(f"  physics {'on ' if physics else 'off'} run {i + 1}: {m.group(1)} steps in "
                   f"{m.group(2)} s = {rates[-1]:.0f} steps/s; participants' CPU "
                   f"{per_step * 1e6:.0f} us per step (from sim_clock's start: includes its few seconds of joining)", flush=True)
+            print("    per participant, us per step: " + ", ".join(
+                f"{name} {(b - a) / float(m.group(1)) * 1e6:.0f}"
+                for name, a, b in zip(participants, each0, each1)), flush=True)
     finally:
         stop(nodes)
     return rates
