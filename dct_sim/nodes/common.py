@@ -36,6 +36,7 @@ import time
 from typing import Callable
 
 HOT_TIMEOUT_S = 0.02      # a hot wait that long with nothing: wait on everything once
+CONTROL_SWEEP_S = 0.005   # while hot, ticks, statuses and /clock are taken at least this often
 IDLE_WAIT_S = 0.2
 MASTER_LOST_AFTER_S = 10.0  # inside a run, no status or tick from its sim_clock that long: the
                             # run is abandoned (killed master); longer than `dct-sim run`'s 5 s
@@ -69,10 +70,13 @@ class Spinner:
     """Single-threaded spin over one node's subscriptions and services (no executor).
 
     Two wait sets: the *full* one (every subscription, every service) and a *hot* one (only
-    the subscriptions given to :meth:`set_hot`). A wake-up from either takes every message
-    waiting on *every* subscription, so a "cold" subscription (e.g. /clock, or the tick for a
-    participant whose step is started by a data input anyway) costs no wake-up of its own on
-    this 2-core machine, where each thread wake-up costs tens of microseconds of CPU."""
+    the subscriptions given to :meth:`set_hot`). A wake-up from the full set takes every
+    message waiting on every subscription. A wake-up from the hot set takes only the
+    *step* subscriptions (the hot ones and the ``also`` of :meth:`set_hot`: a node's other
+    inputs of a step), so a "cold" input costs no wake-up of its own on this 2-core machine,
+    where each thread wake-up costs tens of microseconds of CPU; the other subscriptions
+    (ticks, statuses, /clock) and the context are looked at on a full wake-up and at least every
+    :data:`CONTROL_SWEEP_S` while hot (each empty take costs a few microseconds)."""
 
     def __init__(self, node):
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -81,31 +85,41 @@ class Spinner:
         self.node = node
         self.context = node.context
         self._gc = SignalHandlerGuardCondition(node.context)
+        self._gc_handle = self._gc.handle
         self._hot_subs: list = []
+        self._also: list = []
+        self._swept = 0.0
         self.refresh()
+
+    @staticmethod
+    def _entry(s) -> tuple:
+        return (s.handle, s.msg_type, s.callback, bool(getattr(s, "raw", False)))
 
     def refresh(self) -> None:
         """Re-read the node's entities (call after creating or destroying one)."""
         subs = list(self.node.subscriptions)
         srvs = list(self.node.services)
-        self._subs = [(s.handle, s.msg_type, s.callback, bool(getattr(s, "raw", False)))
-                      for s in subs]
+        self._subs = [self._entry(s) for s in subs]
         self._sub_handles = [s.handle for s in subs]
         self._srvs = srvs
         self._srv_handles = [s.handle for s in srvs]
         self._ws = self._rclpy.WaitSet(len(subs), 1, 0, 0, len(srvs), 0, self.context.handle)
-        self.set_hot(self._hot_subs)
+        self.set_hot(self._hot_subs, self._also)
 
-    def set_hot(self, subscriptions) -> None:
-        """Subscriptions (rclpy objects) the hot wait set waits on."""
-        self._hot_subs = list(subscriptions)
+    def set_hot(self, subscriptions, also=()) -> None:
+        """Subscriptions (rclpy objects) the hot wait set waits on; ``also``: further ones
+        taken on a hot wake-up (the step's cold inputs)."""
+        self._hot_subs, self._also = list(subscriptions), list(also)
         self._hot_handles = [s.handle for s in self._hot_subs]
+        step_subs = self._hot_subs + [s for s in self._also if s not in self._hot_subs]
+        self._step_subs = [self._entry(s) for s in step_subs]
         self._ws_hot = self._rclpy.WaitSet(len(self._hot_handles), 1, 0, 0, 0, 0,
                                            self.context.handle)
 
     def spin_once(self, timeout_s: float, hot: bool = False) -> bool:
         """Wait up to ``timeout_s`` (full or hot set), then run the callbacks of everything
-        waiting. True if any message was taken."""
+        waiting (hot: on the step subscriptions, and on all of them every CONTROL_SWEEP_S).
+        True if any message was taken."""
         if hot:
             ws = self._ws_hot
             ws.clear_entities()
@@ -118,10 +132,17 @@ class Spinner:
                 ws.add_subscription(h)
             for h in self._srv_handles:
                 ws.add_service(h)
-        ws.add_guard_condition(self._gc.handle)
+        ws.add_guard_condition(self._gc_handle)
         ws.wait(int(timeout_s * 1e9) if timeout_s >= 0 else -1)
+        sweep = not hot
+        if hot:
+            now = time.monotonic()
+            if now - self._swept >= CONTROL_SWEEP_S:
+                sweep = True
+        if sweep:
+            self._swept = time.monotonic()
         took = False
-        for h, msg_type, callback, raw in self._subs:
+        for h, msg_type, callback, raw in (self._subs if sweep else self._step_subs):
             while True:
                 got = h.take_message(msg_type, raw)
                 if got is None:
@@ -133,7 +154,7 @@ class Spinner:
                     callback(got[0])
         if not hot and self._srvs and ws.get_ready_entities("service"):
             self._serve()
-        if not self.context.ok():
+        if sweep and not self.context.ok():
             from rclpy.executors import ExternalShutdownException
             raise ExternalShutdownException()
         return took
@@ -740,6 +761,10 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         raise NotImplementedError
 
     # -- loop --------------------------------------------------------------------------------
+    def step_subscriptions(self) -> list:
+        """Subscriptions a hot wake-up takes besides the hot ones: every input (default)."""
+        return [s for s in self.subscriptions if hasattr(s, "hot")]
+
     def _hot_ok(self) -> bool:
         """May the next wait be on the hot inputs only? Inside a run, while a hot input of the
         current step is missing: it usually comes last, and the wake-up it causes takes the cold
@@ -756,7 +781,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
     def spin(self) -> int:
         self._spinner = spinner = Spinner(self)
         hot = [s for s in self.subscriptions if getattr(s, "hot", False)]
-        spinner.set_hot(hot)
+        spinner.set_hot(hot, self.step_subscriptions())
         spin_once = spinner.spin_once
         self._beat()
         self._heartbeat.start()

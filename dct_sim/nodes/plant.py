@@ -66,8 +66,8 @@ class PlantNode(LockstepNode):
         # TCU): it is taken when ActuatorOutput wakes the plant
         self.add_input(T.ENGINE_OUTPUT, EngineOutput, hot=False)
         self.add_input(T.ACTUATOR_OUTPUT, ActuatorOutput)
-        self.create_subscription(LockstepAck, T.LOCKSTEP_ACK, self._on_ack,
-                                 T.qos_for(T.LOCKSTEP_ACK))
+        self._ack_sub = self.create_subscription(LockstepAck, T.LOCKSTEP_ACK, self._on_ack,
+                                                 T.qos_for(T.LOCKSTEP_ACK))
         self._send = self.add_output(PlantState, T.PLANT_STATE)
         self._codec = codec(PlantState)
         self.model = self._plant(self.config.scenario.exchange_step_s)   # built now, not at start
@@ -97,6 +97,9 @@ class PlantNode(LockstepNode):
             if msg.step > self.recorder_progress:
                 self.recorder_progress = msg.step
                 self._maybe_compute()
+
+    def step_subscriptions(self) -> list:
+        return super().step_subscriptions() + [self._ack_sub]     # the recorder's PROGRESS
 
     def ready(self) -> bool:
         return "recorder" not in self.spec.roster or \

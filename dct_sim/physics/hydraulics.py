@@ -85,6 +85,36 @@ class ActuatorOutputs(NamedTuple):
     force_table_n: tuple = ()
 
 
+def _chamber_pressure(p_old: float, p_src: float, volume_m3: float, dvdt: float, h: float,
+                      beta: float, p_exh: float, ko: float, kl: float, pt2: float) -> float:
+    """Backward Euler with Newton for one chamber (:meth:`Actuator._chamber_step`), every
+    constant passed in: the hot loop of the actuator, called twice per sub-step."""
+    g = beta / volume_m3 * h
+    p = p_old
+    p_prev_floor = False
+    for _ in range(30):
+        # the two regularised orifice flows and their derivatives (Actuator._flow, inlined)
+        d_in, d_lk = p_src - p, p - p_exh
+        s_in, s_lk = d_in * d_in + pt2, d_lk * d_lk + pt2
+        r_in, r_lk = s_in ** -0.25, s_lk ** -0.25
+        res = p - p_old - g * (ko * d_in * r_in - kl * d_lk * r_lk - dvdt)
+        jac = 1.0 + g * (ko * (0.5 * d_in * d_in + pt2) * r_in / s_in
+                         + kl * (0.5 * d_lk * d_lk + pt2) * r_lk / s_lk)
+        dp = res / jac
+        p -= dp
+        if p < 0.0:              # no pressure below zero: cavitation floor
+            if p_prev_floor:     # the solution lies below zero again: the chamber cavitates
+                return 0.0
+            p = 0.0
+        p_prev_floor = p == 0.0
+        if abs(dp) < 1e-3:       # 1 mPa
+            return p
+    raise FloatingPointError(
+        f"hydraulic chamber pressure did not converge in 30 Newton iterations "
+        f"(pressure {p:.6g} Pa, last correction {dp:.3g} Pa, source {p_src:.6g} Pa, "
+        f"volume {volume_m3:.3g} m^3, volume rate {dvdt:.3g} m^3/s)")
+
+
 class Actuator:
     """Solenoid delay + double-acting cylinder. ``step`` integrates the chambers over
     [t_k-1, t_k] along the sleeve motion x_k-1 -> x_k, then registers the command of step k."""
@@ -107,32 +137,8 @@ class Actuator:
 
     def _chamber_step(self, p_old: float, p_src: float, volume_m3: float, dvdt: float, h: float) -> float:
         """Backward Euler for one chamber: p = p_old + h*beta/V*(Q_in(p) - Q_leak(p) - dV/dt)."""
-        g = self.p.bulk_modulus_pa / volume_m3 * h
-        p_exh = self.p.exhaust_pressure_pa
-        p = p_old
-        p_prev_floor = False
-        ko, kl, pt2 = self._orifice_k, self._leak_k, self._pt2
-        for _ in range(30):
-            # the two regularised orifice flows and their derivatives (self._flow, inlined)
-            d_in, d_lk = p_src - p, p - p_exh
-            s_in, s_lk = d_in * d_in + pt2, d_lk * d_lk + pt2
-            r_in, r_lk = s_in ** -0.25, s_lk ** -0.25
-            res = p - p_old - g * (ko * d_in * r_in - kl * d_lk * r_lk - dvdt)
-            jac = 1.0 + g * (ko * (0.5 * d_in * d_in + pt2) * r_in / s_in
-                             + kl * (0.5 * d_lk * d_lk + pt2) * r_lk / s_lk)
-            dp = res / jac
-            p -= dp
-            if p < 0.0:              # no pressure below zero: cavitation floor
-                if p_prev_floor:     # the solution lies below zero again: the chamber cavitates
-                    return 0.0
-                p = 0.0
-            p_prev_floor = p == 0.0
-            if abs(dp) < 1e-3:       # 1 mPa
-                return p
-        raise FloatingPointError(
-            f"hydraulic chamber pressure did not converge in 30 Newton iterations "
-            f"(pressure {p:.6g} Pa, last correction {dp:.3g} Pa, source {p_src:.6g} Pa, "
-            f"volume {volume_m3:.3g} m^3, volume rate {dvdt:.3g} m^3/s)")
+        return _chamber_pressure(p_old, p_src, volume_m3, dvdt, h, self.p.bulk_modulus_pa,
+                                 self.p.exhaust_pressure_pa, self._orifice_k, self._leak_k, self._pt2)
 
     def _settled(self, p: float, p_src: float, h: float, dvdt: float = 0.0) -> bool:
         """Would the pressure move by less than 100 Pa over h (chamber volume changing at dvdt)?"""
@@ -153,10 +159,13 @@ class Actuator:
         h = h_total / n
         v = (x1 - x0) / h_total
         a = self.area_m2
+        dead, beta, pe = self.p.dead_volume_m3, self.p.bulk_modulus_pa, self.p.exhaust_pressure_pa
+        ko, kl, pt2 = self._orifice_k, self._leak_k, self._pt2
+        chamber = _chamber_pressure
         for i in range(1, n + 1):
             x = x0 + (x1 - x0) * i / n
-            p1 = self._chamber_step(p1, p_src1, self.p.dead_volume_m3 + a * x, a * v, h)
-            p2 = self._chamber_step(p2, p_src2, self.p.dead_volume_m3 - a * x, -a * v, h)
+            p1 = chamber(p1, p_src1, dead + a * x, a * v, h, beta, pe, ko, kl, pt2)
+            p2 = chamber(p2, p_src2, dead - a * x, -a * v, h, beta, pe, ko, kl, pt2)
         return p1, p2
 
     def _through_switchings(self, p1: float, p2: float, t: float, t_to: float, position_at,
@@ -241,12 +250,33 @@ class Actuator:
 
         def position_at(t):                # extrapolated at its current velocity
             return min(max(x0 + v * (t - t0), 0.0), x_max)
-        t = t0
+        # Each interval is one _through_switchings(t, t_i); without a switching in it and with
+        # one sub-step (the usual case) that is one backward-Euler step of each chamber, done
+        # here inline with the same arithmetic (bit for bit: test_hydraulics.py).
+        sub, dead = self.p.sub_step_s, self.p.dead_volume_m3
+        beta, pe = self.p.bulk_modulus_pa, self.p.exhaust_pressure_pa
+        ko, kl, pt2 = self._orifice_k, self._leak_k, self._pt2
+        chamber, ceil = _chamber_pressure, math.ceil
+        t, x_t = t0, position_at(t0)
+        src = None
         for i in range(1, n + 1):
             t_i = t0 + i * step
-            p1, p2, active = self._through_switchings(p1, p2, t, t_i, position_at, active,
-                                                      pending)
-            t = t_i
+            x_i = min(max(x0 + v * (t_i - t0), 0.0), x_max)
+            h_i = t_i - t
+            if (pending and pending[0][0] <= t_i) or h_i <= 0.0 \
+                    or max(1, ceil(h_i / sub - 1e-9)) != 1:
+                p1, p2, active = self._through_switchings(p1, p2, t, t_i, position_at, active,
+                                                          pending)
+                src = None
+            else:
+                if src is None:
+                    engage, release, supply = active
+                    src = (supply if engage else pe, supply if release else pe)
+                v_i = (x_i - x_t) / h_i
+                x = x_t + (x_i - x_t) * 1 / 1
+                p1 = chamber(p1, src[0], dead + a * x, a * v_i, h_i / 1, beta, pe, ko, kl, pt2)
+                p2 = chamber(p2, src[1], dead - a * x, -a * v_i, h_i / 1, beta, pe, ko, kl, pt2)
+            t, x_t = t_i, x_i
             forces.append((p1 - p2) * a)
         return step, tuple(forces)
 
