@@ -113,8 +113,7 @@ def stop(procs: list[subprocess.Popen]) -> None:
 
 
 def mode(physics: bool, steps: int, runs: int, fifth: str, env: dict, work: Path,
-         profile: Path | None) -> list[float]:
-    h = 1e-4
+         profile: Path | None, h: float = 1e-4) -> list[float]:
     off = [] if physics else ["physics:=false"]
     participants = ["engine", "actuator", "plant", "tcu"] + ([fifth] if fifth != "none" else [])
     nodes = [start(n, off, env, work) for n in participants[:4]]
@@ -183,6 +182,8 @@ def main() -> int:
     ap.add_argument("--fifth", choices=("recorder", "none"), default="recorder")
     ap.add_argument("--profile", type=Path, default=None)
     ap.add_argument("--only", choices=("on", "off"), default=None)
+    ap.add_argument("--exchange-step", type=float, default=1e-4,
+                    help="exchange step in s (default 1e-4; the target is stated at 1e-4)")
     args = ap.parse_args()
     domain = rosenv.pick_free_domain_id()
     env = rosenv.ros_child_env(domain_id=domain)
@@ -191,14 +192,14 @@ def main() -> int:
         args.profile.mkdir(parents=True, exist_ok=True)
     print(f"lockstep benchmark: {4 + (args.fifth != 'none')} participants "
           f"({'engine, actuator, plant, tcu' + (', ' + args.fifth if args.fifth != 'none' else '')})"
-          f", {args.steps} steps per run, {os.cpu_count()} CPUs, ROS_DOMAIN_ID={domain}, "
+          f", {args.steps} steps of {args.exchange_step:g} s per run, {os.cpu_count()} CPUs, ROS_DOMAIN_ID={domain}, "
           f"load average {os.getloadavg()[0]:.2f}", flush=True)
     results = {}
     for physics in (False, True):
         if args.only and args.only != ("on" if physics else "off"):
             continue
         results[physics] = mode(physics, args.steps, args.runs, args.fifth, env, work,
-                                args.profile if physics else None)
+                                args.profile if physics else None, args.exchange_step)
     for physics, rates in results.items():
         median = sorted(rates)[len(rates) // 2]
         print(f"physics {'on ' if physics else 'off'}: best {max(rates):.0f} steps/s, "

@@ -234,16 +234,16 @@ class Recorder:
     def drain(self) -> int:
         """Take every message waiting on any subscription (much faster than one per wakeup)."""
         total = 0
+        ingest = self._ingest
         while total < DRAIN_BATCH * 10:
             got = 0
             for topic, cls, sub in self.subs:
-                handle = sub.handle
+                take = sub.handle.take_message      # one thread: no `with handle` per take
                 for _ in range(DRAIN_BATCH):
-                    with handle:
-                        taken = handle.take_message(cls, True)
+                    taken = take(cls, True)
                     if taken is None:
                         break
-                    self._ingest(topic, taken[0], taken[1])
+                    ingest(topic, taken[0], taken[1])
                     got += 1
             total += got
             if not got:
