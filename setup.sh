@@ -193,6 +193,11 @@ else
     done_step "installed (editable)"
 fi
 
+# Byte-compile dct_sim in place (its __pycache__ is git-ignored; only stale files are redone):
+# the editable install has no .pyc, and where PYTHONDONTWRITEBYTECODE is set (as on this
+# machine) every node process would compile its ~30 modules from source at each start.
+"$VPY" -m compileall -q -j 0 dct_sim || fail "python -m compileall dct_sim failed (a syntax error above?)" ""
+
 # ---------------------------------------------------------------------------------------------
 begin "data files"
 mkdir -p "$LOGS"
