@@ -38,6 +38,7 @@ FIFO_NODES = ("engine", "actuator", "plant", "tcu", "sim_clock")
 MASTER_SILENCE_S = 5.0          # sim_clock publishes its status every 0.5 s
 CRASH_SIGNALS = (signal.SIGSEGV, signal.SIGBUS, signal.SIGABRT, signal.SIGILL)
 DEAD_GRACE_S = 3.0              # a child exited: sim_clock (watching its pid) ends the run
+RUN_SETTLE_S = 0.05             # sim_clock's settle_s under `dct-sim run` (0.3 s by hand)
 PHASES = ("neutral", "detent", "free_fly_ring", "blocking", "unblocking", "free_fly_hub",
           "indexing", "locked")
 
@@ -391,7 +392,10 @@ def run(args) -> int:
         "recorder": [f"bag_path:={out}"],
         "sim_clock": cfg + step + ["participants:=[" + ",".join(PARTICIPANTS) + "]",
                                    f"realtime:={'true' if args.realtime else 'false'}",
-                                   f"participant_timeout_s:={float(args.join_timeout)!r}"],
+                                   f"participant_timeout_s:={float(args.join_timeout)!r}",
+                                   # the participants are known and START waits until they
+                                   # all match: no margin for late newcomers is needed
+                                   f"settle_s:={RUN_SETTLE_S!r}"],
     }
     plan = {n: plan[n] for n in started}
     if replace:

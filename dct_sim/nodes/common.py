@@ -41,6 +41,7 @@ IDLE_WAIT_S = 0.2
 MASTER_LOST_AFTER_S = 10.0  # inside a run, no status or tick from its sim_clock that long: the
                             # run is abandoned (killed master); longer than `dct-sim run`'s 5 s
 MATCH_TIMEOUT_S = 3.0     # at the start of a run, for the readers of our outputs to match
+EARLY_POLL_S = 0.02       # while idle, how often a participant looks whether its JOIN has news
 DISCOVERY_RANGE_VAR = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 
 ROLES = ("engine", "actuator", "plant", "tcu", "recorder")
@@ -268,11 +269,13 @@ def use_sim_time(node) -> None:
 class Heartbeat:
     """A daemon thread that calls ``beat()`` every ``period_s``, whatever the main thread does
     (a long physics step, a wait): the master tells a busy participant from a dead or stopped one
-    by these, and a hung one by its progress (``protocol.culprit``)."""
+    by these, and a hung one by its progress (``protocol.culprit``). ``due()`` (optional) is
+    asked every :data:`EARLY_POLL_S`; True beats at once (e.g. a JOIN whose news changed)."""
 
-    def __init__(self, beat: Callable[[], None], period_s: float):
+    def __init__(self, beat: Callable[[], None], period_s: float,
+                 due: Callable[[], bool] | None = None):
         import threading
-        self._beat, self._period = beat, period_s
+        self._beat, self._period, self._due = beat, period_s, due
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="heartbeat", daemon=True)
 
@@ -280,9 +283,14 @@ class Heartbeat:
         self._thread.start()
 
     def _loop(self) -> None:
-        while not self._stop.wait(self._period):
+        last = time.monotonic()
+        poll = min(self._period, EARLY_POLL_S) if self._due is not None else self._period
+        while not self._stop.wait(poll):
             try:
-                self._beat()
+                if time.monotonic() - last >= self._period - 1e-3 or \
+                        (self._due is not None and self._due()):
+                    last = time.monotonic()
+                    self._beat()
             except Exception:   # noqa: BLE001 - context shut down under us: the node is ending
                 return
 
@@ -367,7 +375,8 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         self.rejected = 0
         self._ended_runs: list[int] = []
         self._spinner: Spinner | None = None
-        self._heartbeat = Heartbeat(self._beat, protocol.HEARTBEAT_PERIOD_S)
+        self._joined_unmatched = -1             # JOIN.step last sent (outputs not yet matched)
+        self._heartbeat = Heartbeat(self._beat, protocol.HEARTBEAT_PERIOD_S, self._join_due)
 
     # -- inputs --------------------------------------------------------------------------
     def add_input(self, topic: str, msg_type, hot: bool = True):
@@ -703,7 +712,15 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
             if time.monotonic() - self._master_heard > MASTER_LOST_AFTER_S:
                 self._master_lost = self.run_id          # the main loop abandons the run
         else:                          # JOIN.step: outputs not yet matched to a full roster
-            self._send_ack(self.P.JOIN, 0, self._unmatched(), self.token)
+            self._joined_unmatched = unmatched = self._unmatched()
+            self._send_ack(self.P.JOIN, 0, unmatched, self.token)
+
+    def _join_due(self) -> bool:
+        """Idle with outputs still unmatched at the last JOIN: a JOIN at once when that changed
+        (the master starts a run only when every output is matched; this saves it waiting up to
+        a heartbeat period for the news)."""
+        return not self.running and self._joined_unmatched > 0 and \
+            self._unmatched() != self._joined_unmatched
 
     def _unmatched(self) -> int:
         full = self.P.ROLES
