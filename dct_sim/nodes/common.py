@@ -269,13 +269,15 @@ def use_sim_time(node) -> None:
 class Heartbeat:
     """A daemon thread that calls ``beat()`` every ``period_s``, whatever the main thread does
     (a long physics step, a wait): the master tells a busy participant from a dead or stopped one
-    by these, and a hung one by its progress (``protocol.culprit``). ``due()`` (optional) is
-    asked every :data:`EARLY_POLL_S`; True beats at once (e.g. a JOIN whose news changed)."""
+    by these, and a hung one by its progress (``protocol.culprit``). While ``pending()`` (optional,
+    cheap) is true, ``due()`` is asked every :data:`EARLY_POLL_S` and True beats at once (a JOIN
+    whose news changed); otherwise the thread sleeps whole periods (inside a run it wakes, and
+    takes the GIL, only to beat)."""
 
     def __init__(self, beat: Callable[[], None], period_s: float,
-                 due: Callable[[], bool] | None = None):
+                 due: Callable[[], bool] | None = None, pending: Callable[[], bool] | None = None):
         import threading
-        self._beat, self._period, self._due = beat, period_s, due
+        self._beat, self._period, self._due, self._pending = beat, period_s, due, pending
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="heartbeat", daemon=True)
 
@@ -284,15 +286,17 @@ class Heartbeat:
 
     def _loop(self) -> None:
         last = time.monotonic()
-        poll = min(self._period, EARLY_POLL_S) if self._due is not None else self._period
-        while not self._stop.wait(poll):
-            try:
-                if time.monotonic() - last >= self._period - 1e-3 or \
-                        (self._due is not None and self._due()):
+        try:
+            while True:
+                eager = self._pending is not None and self._pending()
+                left = self._period - (time.monotonic() - last)
+                if self._stop.wait(min(left, EARLY_POLL_S) if eager else max(left, 0.0)):
+                    return
+                if time.monotonic() - last >= self._period - 1e-3 or (eager and self._due()):
                     last = time.monotonic()
                     self._beat()
-            except Exception:   # noqa: BLE001 - context shut down under us: the node is ending
-                return
+        except Exception:   # noqa: BLE001 - context shut down under us: the node is ending
+            return
 
     def stop(self) -> None:
         self._stop.set()
@@ -376,7 +380,8 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         self._ended_runs: list[int] = []
         self._spinner: Spinner | None = None
         self._joined_unmatched = -1             # JOIN.step last sent (outputs not yet matched)
-        self._heartbeat = Heartbeat(self._beat, protocol.HEARTBEAT_PERIOD_S, self._join_due)
+        self._heartbeat = Heartbeat(self._beat, protocol.HEARTBEAT_PERIOD_S, self._join_due,
+                                    self._join_pending)
 
     # -- inputs --------------------------------------------------------------------------
     def add_input(self, topic: str, msg_type, hot: bool = True):
@@ -715,12 +720,15 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
             self._joined_unmatched = unmatched = self._unmatched()
             self._send_ack(self.P.JOIN, 0, unmatched, self.token)
 
+    def _join_pending(self) -> bool:
+        """Idle, and outputs were still unmatched at the last JOIN (the master starts a run
+        only when every output is matched)."""
+        return not self.running and self._joined_unmatched > 0
+
     def _join_due(self) -> bool:
-        """Idle with outputs still unmatched at the last JOIN: a JOIN at once when that changed
-        (the master starts a run only when every output is matched; this saves it waiting up to
-        a heartbeat period for the news)."""
-        return not self.running and self._joined_unmatched > 0 and \
-            self._unmatched() != self._joined_unmatched
+        """A JOIN at once: the count of unmatched outputs changed (the master need not wait
+        up to a heartbeat period for the news)."""
+        return self._join_pending() and self._unmatched() != self._joined_unmatched
 
     def _unmatched(self) -> int:
         full = self.P.ROLES
