@@ -39,8 +39,9 @@ its value), as rosbag2 records with ``use_sim_time``; publish times are the DDS 
 timestamps (wall clock). The sequence field holds the publisher's sequence number.
 
 The recorder runs on the nodes' wait-set loop (no executor): it wakes on a message, waits
-``batch_s`` (1 ms) so that a step's messages come together, and takes everything waiting, raw,
-straight into the MCAP writer; a step costs it a few tens of microseconds.
+``batch_s`` (4 ms; parameter ``batch_s``) so that the next messages come together, and takes
+everything waiting, raw, straight into the MCAP writer; taking a step's four messages in costs
+it ~135 us of CPU on this machine (``benchmarks/in_process.py``).
 
 SIGINT/SIGTERM: the bag is finalized (summary, index, metadata.yaml) and the node exits 0 within
 about a second. After SIGKILL every completed chunk can still be read (dct_sim.bags.reader).
@@ -62,7 +63,10 @@ STATE_DONE = 2
 STATE_FAILED = 3
 KIND_JOIN, KIND_ACK, KIND_LEAVE = 0, 1, 2
 DRAIN_BATCH = 2000        # messages taken per drain pass before timers and ticks get a turn
-BATCH_S = 0.001           # after a wake-up, let the rest of the step's messages arrive
+BATCH_S = 0.004           # after a wake-up, let the next messages arrive: each wake-up costs a
+                          # wait, a sleep and a pass over every subscription (1 ms: 15-35 % more
+                          # recorder CPU per step than 4 ms, docs/NODES.md); flow control holds
+                          # the plant at protocol.FLOW_WINDOW steps, far more than 4 ms of steps
 FOREIGN_PREFIX = "/dct/foreign"   # + topic: messages claiming the run from outside its roster
 
 
