@@ -4,7 +4,8 @@ control), at a 0.1 ms exchange step, physics off and on, over real DDS between r
 (target: 2,000 steps/s with the physics on).
 
     .venv/bin/python benchmarks/lockstep.py [--steps 2000] [--runs 3] [--fifth recorder|none]
-                                            [--profile DIR]
+                                            [--only on|off] [--exchange-step S]
+                                            [--recorder-param NAME:=VALUE] [--profile DIR]
 
 Physics off: every node runs with ``-p physics:=false`` (same messages, same handshake, the
 physics step skipped). Physics on: the paper's scenario, cut at ``--steps`` steps by
@@ -113,7 +114,7 @@ def stop(procs: list[subprocess.Popen]) -> None:
 
 
 def mode(physics: bool, steps: int, runs: int, fifth: str, env: dict, work: Path,
-         profile: Path | None, h: float = 1e-4) -> list[float]:
+         profile: Path | None, h: float = 1e-4, recorder_params=()) -> list[float]:
     off = [] if physics else ["physics:=false"]
     participants = ["engine", "actuator", "plant", "tcu"] + ([fifth] if fifth != "none" else [])
     nodes = [start(n, off, env, work) for n in participants[:4]]
@@ -125,7 +126,7 @@ def mode(physics: bool, steps: int, runs: int, fifth: str, env: dict, work: Path
             rec = None
             if fifth == "recorder":        # one bag per run
                 rec = start("recorder", [f"bag_path:={work / f'bag-{physics}-{i}'}",
-                                         "compression:=none"], env, work)
+                                         "compression:=none", *recorder_params], env, work)
             if profile is not None and i == 0:
                 time.sleep(3.0)            # started (imports, parameters) before attaching
                 spies = attach_profilers(nodes + ([rec] if rec else []),
@@ -182,6 +183,8 @@ def main() -> int:
     ap.add_argument("--fifth", choices=("recorder", "none"), default="recorder")
     ap.add_argument("--profile", type=Path, default=None)
     ap.add_argument("--only", choices=("on", "off"), default=None)
+    ap.add_argument("--recorder-param", action="append", default=[], metavar="NAME:=VALUE",
+                    help="a ROS parameter for the recorder, e.g. batch_s:=0.001 (repeatable)")
     ap.add_argument("--exchange-step", type=float, default=1e-4,
                     help="exchange step in s (default 1e-4; the target is stated at 1e-4)")
     args = ap.parse_args()
@@ -199,7 +202,8 @@ def main() -> int:
         if args.only and args.only != ("on" if physics else "off"):
             continue
         results[physics] = mode(physics, args.steps, args.runs, args.fifth, env, work,
-                                args.profile if physics else None, args.exchange_step)
+                                args.profile if physics else None, args.exchange_step,
+                                args.recorder_param)
     for physics, rates in results.items():
         median = sorted(rates)[len(rates) // 2]
         print(f"physics {'on ' if physics else 'off'}: best {max(rates):.0f} steps/s, "
