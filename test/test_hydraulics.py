@@ -117,3 +117,49 @@ def test_cavitating_chamber_settles_at_zero_pressure(actuator):
     # slower expansion, which the orifice can feed: a positive pressure below the source
     slow = actuator._chamber_step(p.exhaust_pressure_pa, p.exhaust_pressure_pa, v0, 1e-7, 1e-5)
     assert 0.0 < slow < p.exhaust_pressure_pa
+
+
+def _force_table_by_intervals(act, state, horizon_s):
+    """force_table as it was written before its inline fast path: one _through_switchings per
+    interval (the reference the fast path must reproduce bit for bit)."""
+    t0, x0, v = state.time_s or 0.0, state.sleeve_position_m, state.sleeve_velocity_m_s
+    p1, p2 = state.chamber1_pressure_pa, state.chamber2_pressure_pa
+    active, pending = state.active, list(state.pending)
+    n = max(1, math.ceil(horizon_s / act.p.sub_step_s - 1e-9))
+    step = horizon_s / n
+    a = act.area_m2
+    forces = [(p1 - p2) * a]
+
+    def position_at(t):
+        return min(max(x0 + v * (t - t0), 0.0), act.p.max_stroke_m)
+    t = t0
+    for i in range(1, n + 1):
+        t_i = t0 + i * step
+        p1, p2, active = act._through_switchings(p1, p2, t, t_i, position_at, active, pending)
+        t = t_i
+        forces.append((p1 - p2) * a)
+    return step, tuple(forces)
+
+
+def test_force_table_equals_the_interval_by_interval_integration(actuator):
+    """The inline fast path of force_table gives the same floats as integrating each interval
+    through _through_switchings: sleeve moving, chambers filling, a switching falling inside the
+    horizon, and a horizon that is not a multiple of the sub-step."""
+    dt = 1e-4
+    delay = actuator.p.solenoid_delay_s
+    state = actuator.initial()
+    checked = switching = 0
+    k_switch = int(round((delay - 5e-4) / dt))       # the solenoid switches inside 1 ms from here
+    for k in range(int(round((delay + 0.01) / dt)) + 1):
+        t = k * dt
+        x = 0.0 if t < delay + 2e-3 else min(1e-3 * (t - delay - 2e-3) / 5e-3, 4e-3)
+        state, _ = actuator.step(state, ActuatorInputs(t, x, True, False), dt)
+        if k % 7 == 0 or k == k_switch:
+            for horizon in (dt, 1e-3, 7.3e-4):
+                got = actuator.force_table(state, horizon)
+                if got == (0.0, ()):
+                    continue
+                assert got == _force_table_by_intervals(actuator, state, horizon)
+                checked += 1
+                switching += bool(state.pending) and state.pending[0][0] < t + horizon
+    assert checked >= 30 and switching >= 1

@@ -252,7 +252,8 @@ class Actuator:
             return min(max(x0 + v * (t - t0), 0.0), x_max)
         # Each interval is one _through_switchings(t, t_i); without a switching in it and with
         # one sub-step (the usual case) that is one backward-Euler step of each chamber, done
-        # here inline with the same arithmetic (bit for bit: test_hydraulics.py).
+        # here inline with the same arithmetic (bit for bit: test_hydraulics.py::
+        # test_force_table_equals_the_interval_by_interval_integration).
         sub, dead = self.p.sub_step_s, self.p.dead_volume_m3
         beta, pe = self.p.bulk_modulus_pa, self.p.exhaust_pressure_pa
         ko, kl, pt2 = self._orifice_k, self._leak_k, self._pt2
@@ -261,7 +262,7 @@ class Actuator:
         src = None
         for i in range(1, n + 1):
             t_i = t0 + i * step
-            x_i = min(max(x0 + v * (t_i - t0), 0.0), x_max)
+            x_i = position_at(t_i)
             h_i = t_i - t
             if (pending and pending[0][0] <= t_i) or h_i <= 0.0 \
                     or max(1, ceil(h_i / sub - 1e-9)) != 1:
