@@ -135,13 +135,10 @@ class Spinner:
                 ws.add_service(h)
         ws.add_guard_condition(self._gc_handle)
         ws.wait(int(timeout_s * 1e9) if timeout_s >= 0 else -1)
-        sweep = not hot
-        if hot:
-            now = time.monotonic()
-            if now - self._swept >= CONTROL_SWEEP_S:
-                sweep = True
+        now = time.monotonic()
+        sweep = not hot or now - self._swept >= CONTROL_SWEEP_S
         if sweep:
-            self._swept = time.monotonic()
+            self._swept = now
         took = False
         for h, msg_type, callback, raw in (self._subs if sweep else self._step_subs):
             while True:
