@@ -33,6 +33,7 @@ sys.path.insert(0, str(ROOT))
 
 from dct_sim import rosenv  # noqa: E402
 from dct_sim import topics as T  # noqa: E402
+from lockstep import cpu_seconds, stop  # noqa: E402  (benchmarks/lockstep.py, beside this file)
 
 FLOW_WINDOW, PROGRESS_EVERY = 48, 16
 ROLES = ("engine", "tcu", "actuator", "recorder", "plant")     # the plant last: it starts the run
@@ -125,19 +126,8 @@ def child(role: str, steps: int, qos_name: str) -> int:
     return 0
 
 
-def cpu_seconds(pids) -> float:
-    tick = os.sysconf("SC_CLK_TCK")
-    total = 0
-    for pid in pids:
-        try:
-            f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        total += int(f[11]) + int(f[12])
-    return total / tick
-
-
-def one_run(steps: int, qos_name: str) -> tuple[float, float]:
+def one_run(steps: int, qos_name: str) -> tuple[float, dict[str, float]]:
+    """(steps/s, CPU seconds per step of each role) of one run."""
     env = rosenv.ros_child_env(domain_id=rosenv.pick_free_domain_id())
     procs = []
     try:
@@ -160,18 +150,7 @@ def one_run(steps: int, qos_name: str) -> tuple[float, float]:
                 return n / wall, each
         raise SystemExit("transport floor: the plant ended without a rate:\n" + plant.stdout.read())
     finally:
-        for p in procs:
-            if p.poll() is None:
-                try:
-                    os.killpg(p.pid, signal.SIGINT)
-                except ProcessLookupError:
-                    pass
-        for p in procs:
-            try:
-                p.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait()
+        stop(procs)
 
 
 def lockstep_off(steps: int) -> float:
