@@ -252,6 +252,8 @@ def domain_nodes(domain_id: int, wait_s: float = DOMAIN_PROBE_S) -> list[str]:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
     check_domain_id(domain_id)
+    from dct_sim.node_fork import mark_dds_used
+    mark_dds_used()                     # no node may be forked from this process any more
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=int(domain_id),
                signal_handler_options=SignalHandlerOptions.NO)

@@ -1,7 +1,9 @@
 """`dct-sim run`: the distributed co-simulation, every node its own OS process, recorded.
 
-Starts engine, actuator, plant, tcu, recorder and sim_clock (the ``ros2 run`` executables,
-``dct_sim.rosenv.node_executable``), each in its own process group, with localhost discovery
+Starts engine, actuator, plant, tcu, recorder and sim_clock, each in its own process group:
+forks of this process that run the ``main()`` of the ``ros2 run`` executables after their shared
+imports were done once here (``--node-start fork``, ``dct_sim.node_fork``), or the executables
+themselves (``--node-start exec``, ``dct_sim.rosenv.node_executable``), with localhost discovery
 and a private ``ROS_DOMAIN_ID`` unless ROS_DOMAIN_ID is set; shows progress from
 /dct/run/status; when sim_clock ends, waits for the recorder to close the bag, stops the other
 nodes, prints the engagement summary (``dct_sim.reference.format_summary``) and writes it with
@@ -79,6 +81,11 @@ def add_arguments(parser) -> None:
     parser.add_argument("--join-timeout", type=float, default=30.0, metavar="S",
                         help="how long to wait for every participant to join (default 30 s; "
                              "with --tcu external, for your TCU)")
+    parser.add_argument("--node-start", choices=("fork", "exec"), default="fork",
+                        help="fork: import what the nodes share once, then fork each node from "
+                             "this process, running the main() of its executable (default; ~1.5 s "
+                             "faster on 2 cores); exec: start each installed executable, as ros2 "
+                             "run does")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     parser.add_argument("--verbose", action="store_true",
                         help="print where the seconds of the command went (start-up, discovery, "
@@ -104,8 +111,9 @@ def _on_signal(signum, frame):
 class NodeSet:
     """The child processes of one run, each in its own process group."""
 
-    def __init__(self, env: dict, log_dir: Path, preexec=None):
+    def __init__(self, env: dict, log_dir: Path, preexec=None, entries=None):
         self.env, self.log_dir = env, log_dir
+        self.entries = entries or {}          # node -> module:function: forked (node_fork)
         self.preexec = preexec or {}          # node name -> function run in the child
         self.children: dict[str, subprocess.Popen] = {}
         self.logs: dict[str, Path] = {}
@@ -114,11 +122,16 @@ class NodeSet:
         log = self.log_dir / f"{name}.log"
         _spawn["busy"] = True           # until the child is in self.children (stop() sees it)
         try:
-            with open(log, "wb") as fh:
-                self.children[name] = subprocess.Popen(
-                    argv, env=self.env, stdin=subprocess.DEVNULL, stdout=fh,
-                    stderr=subprocess.STDOUT, start_new_session=True,
-                    preexec_fn=self.preexec.get(name))
+            from dct_sim import node_fork
+            if self.entries and name in self.entries and node_fork.fork_safe():
+                self.children[name] = node_fork.ForkedChild(node_fork.fork_node(
+                    name, self.entries[name], argv, self.env, log, self.preexec.get(name)))
+            else:
+                with open(log, "wb") as fh:
+                    self.children[name] = subprocess.Popen(
+                        argv, env=self.env, stdin=subprocess.DEVNULL, stdout=fh,
+                        stderr=subprocess.STDOUT, start_new_session=True,
+                        preexec_fn=self.preexec.get(name))
             self.logs[name] = log
         finally:
             _spawn["busy"] = False
@@ -415,7 +428,6 @@ def run(args) -> int:
     watcher = None
     restarted: set[str] = set()          # nodes started again after a crash in start-up
     t_start = time.monotonic()
-    timeline.mark("domain choice")
     try:
         def start(name: str) -> None:
             params = plan[name]
@@ -425,9 +437,16 @@ def run(args) -> int:
                     + "]"]
             nodes.start(name, _argv(name, env, params))
 
+        timeline.mark("domain choice")
+        from dct_sim import node_fork
+        if args.node_start == "fork" and node_fork.fork_safe():
+            nodes.entries = {n: e for n, e in node_fork.entry_points().items() if n in plan}
+            node_fork.preload()                      # then each node is a fork of this process
+            timeline.mark("the nodes' imports, once (--node-start fork)")
         for name in plan:
             start(name)
         timeline.mark("node processes started")
+        node_fork.mark_dds_used()                  # a restart after this is an executable
         watcher = StatusWatcher()
         timeline.mark("status watcher (rclpy import and init)")
         from dct_sim.cosim import RunClock

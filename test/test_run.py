@@ -50,10 +50,12 @@ def test_run_default_scenario_matches_reference(procs, tmp_path):
 
 
 def test_run_harmonic_engine(procs, tmp_path):
+    """Also the installed executables started as `ros2 run` does (--node-start exec; the
+    default test above forks them)."""
     summary = tmp_path / "harmonic.json"
     child = procs.start([DCT_SIM, "run", "--engine", "harmonic", "--exchange-step", "0.0005",
-                         "--out", str(tmp_path / "h"), "--summary-json", str(summary), "--quiet"],
-                        name="dct-sim-run")
+                         "--out", str(tmp_path / "h"), "--summary-json", str(summary), "--quiet",
+                         "--node-start", "exec"], name="dct-sim-run")
     assert child.wait(240) == 0, child.describe()
     got = json.loads(summary.read_text())
     ref = simulate(load_config(), "harmonic", 0.0005).summary()
@@ -70,8 +72,31 @@ def test_run_refuses_existing_bag(procs, tmp_path):
     assert len(lines) == 1 and "already exists" in lines[0]
 
 
-
-
+def test_forked_nodes_look_like_their_executables(procs, tmp_path):
+    """--node-start fork (the default): every node is a child in its own session, named in ps
+    as its console script, stdin /dev/null, and holding none of the command's files (the
+    domain lock above all: a node that outlived the command would keep the domain taken)."""
+    from dct_sim import rosenv
+    child = procs.start([DCT_SIM, "run", "--config", str(SOAK), "--out", str(tmp_path / "f")],
+                        name="dct-sim-run")
+    assert wait_until(lambda: "steps/s" in child.stderr() or not child.running(), 120), \
+        child.describe()
+    kids = children_of(child.pid)
+    names = {}
+    for pid, cmd in kids.items():
+        assert cmd.startswith("dct-sim-"), (pid, cmd)
+        name = cmd.split()[0][len("dct-sim-"):]
+        names[name] = pid
+        assert Path(f"/proc/{pid}/comm").read_text().strip() == ("dct-" + name)[:15], cmd
+        assert os.getsid(pid) == pid and os.getpgid(pid) == pid, (pid, cmd)
+        assert os.readlink(f"/proc/{pid}/fd/0") == os.devnull, (pid, cmd)
+        held = [os.readlink(f"/proc/{pid}/fd/{fd}") for fd in os.listdir(f"/proc/{pid}/fd")]
+        locks = [f for f in held if f.startswith(str(rosenv.LOCK_DIR))]
+        assert not locks, (cmd, locks)
+    assert set(names) == {"engine", "actuator", "plant", "tcu", "recorder", "sim_clock"}, kids
+    os.kill(child.pid, signal.SIGINT)
+    assert child.wait(10) == 130, child.describe()
+    assert no_traceback([child.stderr()])
 
 
 @pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
