@@ -15,7 +15,7 @@ scenario:
   release_after_lockup_s: 0.02      # TCU de-energises 20 ms after lockup (detent holds the sleeve)
   end_time_s: 0.4                   # hard stop
   end_after_lockup_s: 0.05          # or 50 ms after lockup, enough to see post-lockup vibration
-  exchange_step_s: 1.0e-3           # coupling (exchange) step between engine, actuator, TCU and plant: the largest of 0.5, 1, 2 ms with every event within 0.3 ms of the 1e-5 s monolith, both engines (docs/VALIDATION.md section 6; was macro_step_s, still read)
+  exchange_step_s: 1.0e-3           # coupling (exchange) step between engine, actuator, TCU and plant: every mean-engine event within 0.06 ms of the 1e-5 s monolith, the harmonic engine's within 0.31 ms (its lockup; 0.5 ms keeps both within 0.3 ms at twice the steps): docs/VALIDATION.md section 6; was macro_step_s, still read
   plant_max_sub_step_s: 1.0e-5      # plant internal step where an event falls or the sleeve moves (the paper's maximum step, Section 5.1)
   plant_input_sub_step_s: 1.0e-4    # plant sub-step in quiet phases while the engine torque / piston force tables vary: resolves the harmonic engine's orders (order 12 at 182 rad/s is 350 Hz, 29 steps per period)
   target_gear: 4
