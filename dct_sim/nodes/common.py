@@ -222,7 +222,16 @@ def main_entry(factory: Callable, argv: list[str] | None = None, name: str = "",
             print(f"{label}: error: bad ROS arguments ({str(err).splitlines()[0]}); see "
                   "--ros-args -p name:=value", file=sys.stderr, flush=True)
             return 2
-        node = factory()
+        # own_signals: a SIGINT/SIGTERM while the node is being built waits until it is built
+        # (raised inside rclpy's constructors it left half-made objects whose __del__ printed a
+        # traceback); then it ends the node as it would a moment later
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM}) \
+            if own_signals else None
+        try:
+            node = factory()
+        finally:
+            if held is not None:
+                signal.pthread_sigmask(signal.SIG_SETMASK, held)
         label = node.get_name()
         code = node.spin() or 0
     except ConfigError as err:
