@@ -34,6 +34,7 @@ _session: dict = {}
 
 
 def pytest_configure(config: pytest.Config) -> None:
+    _session["config"] = config
     if "domain_id" in _session:
         return
     domain_id = rosenv.pick_quiet_domain_id()      # a free lock and no DDS participant on it
@@ -47,6 +48,26 @@ def pytest_unconfigure(config: pytest.Config) -> None:
     domain_id = _session.pop("domain_id", None)
     if domain_id is not None:
         rosenv.release_domain_id(domain_id)
+    if _session.get("hung_observers"):       # see RosObserver.close
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(int(_session.get("exitstatus", 1)) or 1)
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    _session["exitstatus"] = exitstatus
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    """A failure is printed when it happens, not only at the end: a session that CI stops at
+    its time limit still shows what failed before."""
+    if report.failed and os.environ.get("CI"):
+        config = _session.get("config")
+        reporter = config.pluginmanager.get_plugin("terminalreporter") if config else None
+        if reporter is not None:
+            reporter.write_line("")
+            reporter.write_line(f"FAILED ({report.when}) {report.nodeid}:")
+            reporter.write_line(report.longreprtext[-6000:])
 
 
 def pytest_report_header(config: pytest.Config) -> str:
@@ -249,14 +270,33 @@ class RosObserver:
         names = {(ns.rstrip("/") + "/" + n) for n, ns in self.node.get_node_names_and_namespaces()}
         return names - {me}
 
-    def close(self) -> None:
+    def close(self, timeout_s: float = 20.0) -> None:
+        """Destroy the node and shut its context down, in at most ``timeout_s``. Fast DDS can
+        deadlock inside this process (two of its threads waiting for each other's mutex when a
+        remote writer goes away while a participant announcement is due: eProsima/Fast-DDS
+        #6502, seen once in CI here); a teardown that waited for it would hang the suite until
+        CI's limit. Then the observer is left as it is, the session says so and ends with
+        os._exit (the interpreter's exit would wait for the same threads)."""
+        import threading
+
         import rclpy
-        try:
-            self.executor.shutdown(timeout_sec=1.0)
-            self.node.destroy_node()
-        finally:
-            if self.context.ok():
-                rclpy.shutdown(context=self.context)
+
+        def close_now():
+            try:
+                self.executor.shutdown(timeout_sec=1.0)
+                self.node.destroy_node()
+            finally:
+                if self.context.ok():
+                    rclpy.shutdown(context=self.context)
+        closer = threading.Thread(target=close_now, name="observer-close", daemon=True)
+        closer.start()
+        closer.join(timeout_s)
+        if closer.is_alive():
+            _session.setdefault("hung_observers", []).append(self.node.get_name())
+            raise RuntimeError(
+                f"ROS observer {self.node.get_name()} did not close within {timeout_s:g} s: the "
+                "DDS library in the test process is deadlocked (eProsima/Fast-DDS#6502); the "
+                "session ends at once after its summary")
 
 
 @pytest.fixture(scope="module")
