@@ -16,7 +16,7 @@ import yaml
 DATA_TOPICS = ("/dct/plant/state", "/dct/engine/output", "/dct/actuator/output",
                "/dct/tcu/command")
 STATUS = "/dct/run/status"
-STATE_RUNNING, STATE_DONE, STATE_FAILED = 1, 2, 3
+STATE_WAITING, STATE_RUNNING, STATE_DONE, STATE_FAILED = 0, 1, 2, 3
 
 
 @dataclass

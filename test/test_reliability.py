@@ -27,8 +27,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from bag_check import DATA_TOPICS, STATE_DONE, STATE_FAILED, STATE_RUNNING, nonfinite_messages, \
-    read_bag
+from bag_check import DATA_TOPICS, STATE_DONE, STATE_FAILED, STATE_RUNNING, STATE_WAITING, \
+    nonfinite_messages, read_bag
 from conftest import REPO, VENV_BIN, no_traceback
 from test_nodes_support import alive as _alive, children_of as _kids, node_argv, start_node, \
     start_recorder, wait_until
@@ -185,6 +185,12 @@ def test_a_crash_while_starting_is_restarted_once_and_the_run_completes(procs, t
     from dct_sim.cosim import simulate
     ref = simulate(load_config()).summary()
     assert summary["events"] == ref["events"]
+    # the bag holds one run; the first sim_clock, which ran none, left at most its WAITING
+    # statuses and (stopped for the restart) its FAILED one at step 0, under its own run id
+    bag = read_bag(out)
+    assert len(bag.run_ids()) == 1, bag.run_ids()
+    aborted = [s for s in bag.statuses() if int(s.run_id) not in bag.run_ids()]
+    assert all(s.step == 0 and s.state in (STATE_WAITING, STATE_FAILED) for s in aborted), aborted
 
 
 def test_a_killed_master_leaves_hand_started_nodes_ready_for_a_new_one(procs, tmp_path,
@@ -549,14 +555,22 @@ def test_two_runs_at_once_do_not_see_each_other(procs, tmp_path):
     domains = {e: re.search(r"ROS_DOMAIN_ID=(\d+) \(private", r.stderr()).group(1)
                for e, r in runs.items()}
     assert domains["mean"] != domains["harmonic"], domains
-    for engine in runs:
+    bags = {engine: read_bag(tmp_path / engine) for engine in runs}
+    for engine, bag in bags.items():
         got = json.loads((tmp_path / f"{engine}.json").read_text())
         ref = simulate(load_config(), engine, 0.001).summary()
         assert {k: v for k, v in got.items() if k not in ("wall_time_s", "tcu")} == \
             json.loads(json.dumps({k: v for k, v in ref.items() if k != "wall_time_s"})), engine
-        bag = read_bag(tmp_path / engine)
         assert len(bag.run_ids()) == 1, (engine, bag.run_ids())     # nothing of the other run
-        assert {int(s.run_id) for s in bag.statuses()} == bag.run_ids()
+        other = next(e for e in bags if e != engine)
+        statuses = bag.statuses()
+        assert not {int(s.run_id) for s in statuses} & bags[other].run_ids(), engine
+        aborted = [s for s in statuses if int(s.run_id) not in bag.run_ids()]
+        if aborted:   # a node of this command crashed while starting: its first sim_clock,
+            # stopped before any run, said WAITING and then FAILED at step 0 (RELIABILITY.md)
+            assert "crashed while starting" in runs[engine].stderr(), (engine, aborted)
+            assert all(s.step == 0 and s.state in (STATE_WAITING, STATE_FAILED)
+                       for s in aborted), (engine, aborted)
 
 
 # ----------------------------------------------------------------------------- 6. output trouble
