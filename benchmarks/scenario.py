@@ -53,6 +53,8 @@ def main() -> int:
     ap.add_argument("--engine", choices=("mean", "harmonic"), default="mean")
     ap.add_argument("--exchange-step", "--macro-step", dest="step", type=float, default=None)
     ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--node-start", choices=("exec", "fork"), default=None,
+                    help="passed to dct-sim run (default: its own default, exec)")
     ap.add_argument("--vs", default=None, metavar="DCT_SIM",
                     help="another dct-sim executable to run alternately (its own defaults)")
     args = ap.parse_args()
@@ -67,7 +69,8 @@ def main() -> int:
     for i in range(args.runs):
         mono = simulate(config, args.engine, h)
         steps, sim_s = len(mono.series), float(mono.series["time_s"][-1])
-        total, dist = run_command(dct_sim, args.engine, ["--exchange-step", repr(h)])
+        start = ["--node-start", args.node_start] if args.node_start else []
+        total, dist = run_command(dct_sim, args.engine, ["--exchange-step", repr(h), *start])
         same = {k: v for k, v in dist.items() if k not in ("wall_time_s", "tcu")} == json.loads(
             json.dumps({k: v for k, v in mono.summary().items() if k != "wall_time_s"}))
         rtf.append(sim_s / dist["wall_time_s"])

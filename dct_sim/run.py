@@ -1,9 +1,10 @@
 """`dct-sim run`: the distributed co-simulation, every node its own OS process, recorded.
 
 Starts engine, actuator, plant, tcu, recorder and sim_clock, each in its own process group:
-forks of this process that run the ``main()`` of the ``ros2 run`` executables after their shared
-imports were done once here (``--node-start fork``, ``dct_sim.node_fork``), or the executables
-themselves (``--node-start exec``, ``dct_sim.rosenv.node_executable``), with localhost discovery
+the ``ros2 run`` executables (``--node-start exec``, the default,
+``dct_sim.rosenv.node_executable``), or, experimental, forks of this process that run their
+``main()`` after their shared imports were done once here (``--node-start fork``,
+``dct_sim.node_fork``), with localhost discovery
 and a private ``ROS_DOMAIN_ID`` unless ROS_DOMAIN_ID is set; shows progress from
 /dct/run/status; when sim_clock ends, waits for the recorder to close the bag, stops the other
 nodes, prints the engagement summary (``dct_sim.reference.format_summary``) and writes it with
@@ -81,11 +82,12 @@ def add_arguments(parser) -> None:
     parser.add_argument("--join-timeout", type=float, default=30.0, metavar="S",
                         help="how long to wait for every participant to join (default 30 s; "
                              "with --tcu external, for your TCU)")
-    parser.add_argument("--node-start", choices=("fork", "exec"), default="fork",
-                        help="fork: import what the nodes share once, then fork each node from "
-                             "this process, running the main() of its executable (default; ~1.5 s "
-                             "faster on 2 cores); exec: start each installed executable, as ros2 "
-                             "run does")
+    parser.add_argument("--node-start", choices=("exec", "fork"), default="exec",
+                        help="exec: start each installed executable, as ros2 run does "
+                             "(default); fork: import what the nodes share once, then fork each "
+                             "node from this process, running the main() of its executable "
+                             "(~1.5 s faster on 2 cores; experimental: a forked node has hung or "
+                             "crashed while starting in about 1 of 50 runs, docs/NODES.md)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     parser.add_argument("--verbose", action="store_true",
                         help="print where the seconds of the command went (start-up, discovery, "
