@@ -30,8 +30,8 @@ from typing import Callable, Mapping
 PRELOAD = (
     "numpy", "scipy.linalg", "rclpy", "rclpy.node", "rclpy.executors", "rclpy.serialization",
     "rclpy.signals", "rclpy.qos", "rclpy.parameter", "rosgraph_msgs.msg", "dct_interfaces.msg",
-    "mcap.writer", "setproctitle", "dct_sim.nodes.engine", "dct_sim.nodes.actuator", "dct_sim.nodes.plant",
-    "dct_sim.nodes.tcu", "dct_sim.nodes.recorder", "dct_sim.nodes.sim_clock",
+    "mcap.writer", "setproctitle", "dct_sim.nodes.engine", "dct_sim.nodes.actuator",
+    "dct_sim.nodes.plant", "dct_sim.nodes.tcu", "dct_sim.nodes.recorder", "dct_sim.nodes.sim_clock",
     "dct_sim.nodes.wire", "dct_sim.nodes.protocol", "dct_sim.nodes.validation",
     "dct_sim.physics.plant", "dct_sim.physics.engine", "dct_sim.physics.hydraulics",
     "dct_sim.physics.tcu", "dct_sim.bags.writer", "dct_sim.bags.salvage", "dct_sim.cosim",

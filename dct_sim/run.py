@@ -113,9 +113,9 @@ def _on_signal(signum, frame):
 class NodeSet:
     """The child processes of one run, each in its own process group."""
 
-    def __init__(self, env: dict, log_dir: Path, preexec=None, entries=None):
+    def __init__(self, env: dict, log_dir: Path, preexec=None):
         self.env, self.log_dir = env, log_dir
-        self.entries = entries or {}          # node -> module:function: forked (node_fork)
+        self.entries: dict[str, str] = {}     # node -> module:function: forked (node_fork)
         self.preexec = preexec or {}          # node name -> function run in the child
         self.children: dict[str, subprocess.Popen] = {}
         self.logs: dict[str, Path] = {}
@@ -125,7 +125,7 @@ class NodeSet:
         _spawn["busy"] = True           # until the child is in self.children (stop() sees it)
         try:
             from dct_sim import node_fork
-            if self.entries and name in self.entries and node_fork.fork_safe():
+            if name in self.entries and node_fork.fork_safe():
                 self.children[name] = node_fork.ForkedChild(node_fork.fork_node(
                     name, self.entries[name], argv, self.env, log, self.preexec.get(name)))
             else:
