@@ -80,6 +80,8 @@ def fork_node(name: str, entry: str, argv: list[str], env: Mapping[str, str], lo
     except OSError:
         os.close(fd)
         raise
+    sys.stdout.flush()      # else the child would write the parent's buffered text to its log
+    sys.stderr.flush()
     old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
     try:
         pid = os.fork()
