@@ -1,6 +1,8 @@
 """Actuator (eqs. 1-2, A.1-A.6): delay, steady pressures, flow balance, velocity gradient."""
 import math
 
+import numpy as np
+
 import pytest
 
 from dct_sim.config import load_config
@@ -129,13 +131,12 @@ def _force_table_by_intervals(act, state, horizon_s):
     step = horizon_s / n
     a = act.area_m2
     forces = [(p1 - p2) * a]
-
-    def position_at(t):
-        return min(max(x0 + v * (t - t0), 0.0), act.p.max_stroke_m)
+    # extrapolated at the state's velocity within the stroke (hydraulics.position_on_path)
+    path = np.array((1.0, t0, x0, v, 0.0, act.p.max_stroke_m))
     t = t0
     for i in range(1, n + 1):
         t_i = t0 + i * step
-        p1, p2, active = act._through_switchings(p1, p2, t, t_i, position_at, active, pending)
+        p1, p2, active = act._through_switchings(p1, p2, t, t_i, path, active, pending)
         t = t_i
         forces.append((p1 - p2) * a)
     return step, tuple(forces)
