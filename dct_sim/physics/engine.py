@@ -53,6 +53,7 @@ from typing import Sequence
 
 import numpy as np
 
+from dct_sim.physics.jit import kernel
 from dct_sim.schema import spec
 
 FOUR_PI = 4.0 * math.pi
@@ -211,11 +212,11 @@ TABLE_SPEED_MARGIN = 0.5
 TABLE_MARGIN_STEPS = 2
 
 
-def interpolate_table(start: float, step: float, table, x: float) -> float:
-    """Linear interpolation of ``table`` (values at start + i*step) at ``x``, clamped to its
-    ends. Shared by the plant for the engine torque (x = crank angle) and the piston force
-    (x = time in the step)."""
-    n = len(table)
+@kernel
+def interpolate(start, step, table, x):
+    """Linear interpolation of the array ``table`` (values at start + i*step) at ``x``, clamped
+    to its ends (compiled: the plant's sub-step loop calls it)."""
+    n = table.shape[0]
     if n == 1 or step <= 0.0:
         return table[0]
     u = (x - start) / step
@@ -226,6 +227,13 @@ def interpolate_table(start: float, step: float, table, x: float) -> float:
     i = int(u)
     f = u - i
     return table[i] + f * (table[i + 1] - table[i])
+
+
+def interpolate_table(start: float, step: float, table, x: float) -> float:
+    """Linear interpolation of ``table`` (values at start + i*step) at ``x``, clamped to its
+    ends. Shared by the plant for the engine torque (x = crank angle) and the piston force
+    (x = time in the step)."""
+    return float(interpolate(float(start), float(step), np.asarray(table, dtype=np.float64), float(x)))
 
 
 def wrap_crank_angle(angle_rad: float) -> float:

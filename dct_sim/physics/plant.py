@@ -21,19 +21,18 @@ from typing import NamedTuple
 import numpy as np
 from scipy.linalg import expm, null_space
 
+from dct_sim.physics import plant_core as core
 from dct_sim.physics import powertrain as pt
 from dct_sim.physics import synchroniser as sy
 from dct_sim.physics.engine import interpolate_table
-from dct_sim.physics.vehicle import resistance_torque_nm
+from dct_sim.physics.plant_core import (EVENT_CONE_SLIP, EVENT_CONE_STICK,  # noqa: F401
+                                        ORIFICE_CORRECTION_MIN_VELOCITY_M_S)
+from dct_sim.physics.vehicle import resistance_parameters, resistance_torque_nm
 
 from dct_sim.physics.phases import (BLOCKING, DETENT, FREE_FLY_HUB, FREE_FLY_RING,  # noqa: F401
                                     INDEXING, LOCKED, NEUTRAL, PHASE_NAMES, UNBLOCKING)
 
-EVENT_CONE_STICK, EVENT_CONE_SLIP = 8, 9      # PlantState.msg; 0-7: the phase entered
 EVENT_NAMES = PHASE_NAMES + ("cone_stick", "cone_slip")
-
-#: sleeve velocity below which the force table's velocity correction is linear (_piston_force_at)
-ORIFICE_CORRECTION_MIN_VELOCITY_M_S = 1e-3
 
 G2, S2 = pt.GEAR2, pt.SYNC2
 FOUR_PI = 4.0 * math.pi
@@ -111,28 +110,18 @@ STEP_PEAK_OUTPUTS = ("step_peak_sync_torque_nm", "step_peak_sleeve_force_n",
 _NO_TAIL = ((), (), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
-class _Discretisation:
-    """Exact ZOH matrices of J q'' + C q' + K q = u for one step size."""
-
-    def __init__(self, J: np.ndarray, C: np.ndarray, K: np.ndarray, h: float):
-        n = J.shape[0]
-        Jinv = np.diag(1.0 / np.diag(J))
-        M = np.zeros((3 * n, 3 * n))
-        M[:n, n:2 * n] = np.eye(n)
-        M[n:2 * n, :n] = -Jinv @ K
-        M[n:2 * n, n:2 * n] = -Jinv @ C
-        M[n:2 * n, 2 * n:] = Jinv
-        E = expm(M * h)
-        self.PhiGamma = np.ascontiguousarray(E[:2 * n, :])   # [Phi | Gamma]
-        self.n = n
-        self._x = np.empty(3 * n)                            # scratch: [q, w, u]
-
-    def step(self, q: np.ndarray, w: np.ndarray, u: np.ndarray):
-        """New (q, w) arrays after one step; the arguments are not modified."""
-        n, x = self.n, self._x
-        x[:n], x[n:2 * n], x[2 * n:] = q, w, u
-        y = self.PhiGamma @ x
-        return y[:n], y[n:]
+def phi_gamma(J: np.ndarray, C: np.ndarray, K: np.ndarray, h: float) -> np.ndarray:
+    """Exact ZOH matrix [Phi | Gamma] of J q'' + C q' + K q = u for one step size h:
+    [q, w](t+h) = [Phi | Gamma] @ [q, w, u](t)."""
+    n = J.shape[0]
+    Jinv = np.diag(1.0 / np.diag(J))
+    M = np.zeros((3 * n, 3 * n))
+    M[:n, n:2 * n] = np.eye(n)
+    M[n:2 * n, :n] = -Jinv @ K
+    M[n:2 * n, n:2 * n] = -Jinv @ C
+    M[n:2 * n, 2 * n:] = Jinv
+    E = expm(M * h)
+    return np.ascontiguousarray(E[:2 * n, :])
 
 
 class Plant:
@@ -175,21 +164,41 @@ class Plant:
         a[G2], a[S2] = 1.0, -1.0
         self.K_dog = self.K + ct.dog_stiffness_nm_rad * np.outer(a, a)
         self.C_dog = self.C + ct.dog_damping_nm_s_rad * np.outer(a, a)
+        # the compiled core's operands (plant_core.advance)
+        self._keep_idx = np.ascontiguousarray(self.keep, dtype=np.int64)
+        self._TT = np.ascontiguousarray(self.T.T)
+        self._core_params = self._parameter_vector()
+
+    def _parameter_vector(self) -> np.ndarray:
+        """The numbers of plant_core.PARAMETERS, in that order."""
+        sl, ch, cone, ct = self.sp.sleeve, self.sp.chamfer, self.sp.cone, self.sp.contact
+        values = (
+            sl.ring_contact_position_m, sl.hub_contact_position_m, sl.engaged_position_m,
+            sl.detent_travel_m, sl.mass_kg, sl.detent_preload_n, sl.detent_peak_force_n,
+            sl.detent_peak_position_m, sl.seal_drag_coulomb_n, sl.seal_drag_viscous_n_s_m,
+            sl.squeeze_film_n_s_m, sl.ring_slide_friction,
+            ch.pitch_radius_m, ch.chamfer_angle_rad, ch.friction, ch.hub_gap_half_width_rad,
+            self.travel_per_rad, self.unblock_angle_rad, self.half_pitch, self.hub_depth,
+            cone.mean_radius_m, cone.cone_angle_rad, cone.friction_dynamic, cone.friction_static,
+            cone.oil_viscosity_pa_s, cone.half_generatrix_m, cone.oil_film_neutral_m,
+            cone.oil_film_contact_m, self.visc_contact,
+            ct.ring_stiffness_n_m, ct.ring_damping_n_s_m, ct.hub_stiffness_n_m,
+            ct.hub_damping_n_s_m, ct.dog_stiffness_nm_rad, ct.dog_damping_nm_s_rad,
+            ct.seal_coulomb_regularisation_m_s,
+            self.f_max_n, self.jg2, self.js2,
+            *resistance_parameters(self.vp))
+        assert len(values) == len(core.PARAMETERS)
+        return np.array(values, dtype=np.float64)
 
     # --- helpers -------------------------------------------------------------------------
-    def _discretisation(self, reduced, h: float) -> _Discretisation:
-        """reduced: False (15 DOF), True (gear2 and sync2 merged) or "dog" (15 DOF with the
-        dog-flank contact spring-damper between gear2 and sync2)."""
-        key = (reduced, h)
-        d = self._disc.get(key)
+    def _phi_gammas(self, h: float) -> tuple:
+        """[Phi | Gamma] at step h of the three topologies: 15 DOF open, gear2 and sync2
+        merged (14 DOF), and 15 DOF with the dog-flank spring-damper between gear2 and sync2."""
+        d = self._disc.get(h)
         if d is None:
-            if reduced == "dog":
-                d = _Discretisation(self.J, self.C_dog, self.K_dog, h)
-            elif reduced:
-                d = _Discretisation(self.Jr, self.Cr, self.Kr, h)
-            else:
-                d = _Discretisation(self.J, self.C, self.K, h)
-            self._disc[key] = d
+            d = self._disc[h] = (phi_gamma(self.J, self.C, self.K, h),
+                                 phi_gamma(self.Jr, self.Cr, self.Kr, h),
+                                 phi_gamma(self.J, self.C_dog, self.K_dog, h))
         return d
 
     def _initial_engine_torque_nm(self) -> float:
@@ -262,20 +271,13 @@ class Plant:
     def _inputs_vary(self, inputs: PlantInputs) -> bool:
         return len(inputs.engine_table_torque_nm) > 1 or len(inputs.force_table_n) > 1
 
-    def _viscous_coefficient(self, x: float) -> float:
-        cone = self.sp.cone
-        film = sy.oil_film_m(cone, x, self.sp.sleeve.ring_contact_position_m)
-        return sy.viscous_cone_coefficient(cone, film)
-
     def _sticking_torque(self, q, w, u) -> float:
-        """Torque the cone must put on gear2 to keep it moving with sync2 (T_ST)."""
-        f = u - self._K_gs @ q - self._C_gs @ w
-        acc = (f[0] + f[1]) / (self.jg2 + self.js2)
-        return self.jg2 * acc - f[0]
-
-    def _wrap_hub(self, delta: float) -> float:
-        p = 2.0 * self.half_pitch
-        return (delta + self.half_pitch) % p - self.half_pitch
+        """Torque the cone must put on gear2 to keep it moving with sync2 (T_ST); u: the
+        torques on gear2 and sync2."""
+        return core.sticking_torque(self._K_gs, self._C_gs, self.jg2, self.js2,
+                                    np.ascontiguousarray(q, dtype=np.float64),
+                                    np.ascontiguousarray(w, dtype=np.float64),
+                                    float(u[0]), float(u[1]))
 
     # --- interface -----------------------------------------------------------------------
     def initial(self):
@@ -342,242 +344,40 @@ class Plant:
         return False
 
     def _advance(self, state: PlantState, inputs: PlantInputs, dt: float, n_sub: int):
-        h = dt / n_sub
+        """``n_sub`` sub-steps of the compiled core (plant_core.advance): the sleeve's phases
+        and contacts, the synchroniser torques and each sub-step's exact powertrain step."""
         n = state.angle_rad.shape[0]
-        X = np.empty(3 * n)                   # [q, w, u]: the open 15-DOF steps update it in place
-        Y = np.empty(2 * n)
-        q, w, u = X[:n], X[n:2 * n], X[2 * n:]
-        q[:], w[:] = state.angle_rad, state.speed_rad_s
-        x, v = state.sleeve_position_m, state.sleeve_velocity_m_s
-        phase, stuck, locked = state.phase, state.cone_stuck, state.locked
-        s, rel_ref, hub_off, d_off = state.slip_sign, state.rel_ref_rad, state.hub_offset_rad, \
-            state.merge_offset_rad
-        sl, ch, cone, ct = self.sp.sleeve, self.sp.chamfer, self.sp.cone, self.sp.contact
-        x_ring = sl.ring_contact_position_m
-        gap = ch.hub_gap_half_width_rad
-        v_reg = ct.seal_coulomb_regularisation_m_s
-        vp = self.vp
-        a_cone = a_chamfer = a_sync = a_axial = 0.0                      # step sums
-        p_sync = p_axial = p_index = p_dog = p_ring = p_hub = p_applied = 0.0   # step maxima
-        f0, grad, v0 = inputs.piston_force_n, inputs.force_velocity_gradient_n_s_m, inputs.force_velocity_m_s
-        f_hi, f_lo = max(self.f_max_n, f0), min(-self.f_max_n, f0)      # see _force
-        f_max = self.f_max_n
-        # multi-rate exchange: the force table over time in the step (orifice-law velocity
-        # correction, _piston_force_at) and the engine torque table over crank angle
-        f_tab, f_tab_step = inputs.force_table_n, inputs.force_table_step_s
-        orifice = bool(f_tab) and abs(v0) > ORIFICE_CORRECTION_MIN_VELOCITY_M_S
-        c_orifice = grad / (2.0 * abs(v0)) if orifice else 0.0
-        e_tab = inputs.engine_table_torque_nm
-        e_start, e_step = inputs.engine_table_crank_angle_start_rad, inputs.engine_table_crank_angle_step_rad
-        eng_off = self._engine_angle_offset(inputs, q.item(pt.ENGINE))
-        t_eng = inputs.engine_torque_nm
-        t0 = state.time_s
-        ev_t, ev_k = [], []                   # in-step events (phase entered, cone stick/slip)
-        impulse_nm = 0.0
-        t_v = 0.0
-        d_open = self._discretisation(False, h)
-        d_red = d_dog = None                  # fetched when first needed
-        for i_sub in range(n_sub):
-            ph_sub, stuck_sub = phase, stuck
-            u[:] = 0.0
-            if e_tab:                         # the engine torque at the sub-step's middle angle
-                t_eng = interpolate_table(e_start, e_step, e_tab,
-                                          q.item(pt.ENGINE) + 0.5 * h * w.item(pt.ENGINE) - eng_off)
-            u[pt.ENGINE] = t_eng                              # the engine torque of this sub-step
-            t_v = resistance_torque_nm(vp, w.item(pt.VEHICLE))
-            u[pt.VEHICLE] = -t_v
-            slip = w.item(G2) - w.item(S2)
-            t_cone = t_chamfer = t_dog = f_contact = 0.0
-            dog_contact, dog_sign = False, 0.0
-            if f_tab:                         # = self._piston_force_at(inputs, t_mid, v)
-                f_ref = interpolate_table(0.0, f_tab_step, f_tab, (i_sub + 0.5) * h)
-                f_act = f_ref + (c_orifice * (v * abs(v) - v0 * abs(v0)) if orifice else grad * (v - v0))
-                f_hi, f_lo = max(f_max, f_ref), min(-f_max, f_ref)
-            else:                             # = self._force(inputs, v)
-                f_act = f0 + grad * (v - v0)
-            if f_tab:     # the bound where the pressures impose it (_piston_force_at)
-                if v >= 0.0 and f_act > f_hi:
-                    f_act = f_hi
-                elif v <= 0.0 and f_act < f_lo:
-                    f_act = f_lo
-            else:
-                f_act = f_hi if f_act > f_hi else f_lo if f_act < f_lo else f_act
-            # ---- synchroniser torque and sleeve motion for this sub-step -------------------
-            if phase in (NEUTRAL, DETENT, FREE_FLY_RING):
-                t_cone = -self._viscous_coefficient(x) * slip
-                resist = sy.detent_force_n(sl, x)
-                if phase == FREE_FLY_RING:
-                    resist += sy.squeeze_film_n(sl, v)
-                f_axial = f_act if f_act > 0.0 else 0.0
-                if phase == NEUTRAL and f_act <= sl.detent_preload_n + sl.seal_drag_coulomb_n:
-                    x = v = 0.0
-                else:
-                    if phase == NEUTRAL:
-                        phase = DETENT
-                    drag = sy.seal_drag_n(sl, v) if v != 0.0 else sl.seal_drag_coulomb_n
-                    v += (f_act - resist - drag) / sl.mass_kg * h
-                    x += v * h
-            else:
-                resist = 0.0
-                if phase == BLOCKING:                          # ring on its index lug
-                    f_contact = sy.penalty_force_n(ct.ring_stiffness_n_m, ct.ring_damping_n_s_m,
-                                                   x - x_ring, v)
-                    t_b = sy.chamfer_torque_nm(ch, f_contact)
-                    t_chamfer = -s * t_b
-                    if stuck:
-                        t_st = self._sticking_torque(q, w, u[[G2, S2]])
-                        t_lim = sy.cone_friction_torque_nm(cone, f_contact, static=True)
-                        if s * t_st < -t_lim:                  # breakaway: the cone slips again
-                            stuck = False
-                            t_cone = -s * sy.cone_friction_torque_nm(cone, f_contact)
-                        elif s * t_st <= -t_b:                 # ring held on its index lug
-                            t_cone = t_st
-                        else:                                  # chamfer torque wins: unblocking
-                            phase, rel_ref = UNBLOCKING, q[G2] - q[S2]
-                            t_cone = t_chamfer = -s * min(t_b, t_lim)
-                    else:
-                        direction = 1.0 if slip > 0 else -1.0 if slip < 0 else float(s)
-                        t_cone = -direction * sy.cone_friction_torque_nm(cone, f_contact)
-                    t_sync = t_cone                            # the chamfer torque acts on the ring
-                elif phase == UNBLOCKING:                      # ring turned back with the gear
-                    progress = -s * (q.item(G2) - q.item(S2) - rel_ref)
-                    f_contact = sy.penalty_force_n(
-                        ct.ring_stiffness_n_m, ct.ring_damping_n_s_m,
-                        x - (x_ring + progress * self.travel_per_rad), v + s * slip * self.travel_per_rad)
-                    t_b = sy.chamfer_torque_nm(ch, f_contact, sleeve_forward=v >= 0.0)
-                    t_lim = sy.cone_friction_torque_nm(cone, f_contact, static=True)
-                    t_cone = t_chamfer = -s * min(t_b, t_lim)  # ring between: in series
-                elif phase == FREE_FLY_HUB:                    # eq. 7: sliding over the ring teeth
-                    t_cone = -self.visc_contact * slip
-                    t_st = self._sticking_torque(q, w, u[[G2, S2]])
-                    ramp = v / v_reg                           # Coulomb sign, regularised
-                    ramp = 1.0 if ramp > 1.0 else -1.0 if ramp < -1.0 else ramp
-                    resist = sy.ring_slide_friction_n(sl, ch, t_st) * ramp
-                elif phase == INDEXING:                        # sleeve on the gear (hub) chamfers
-                    delta = self._wrap_hub(hub_off + q.item(G2) - q.item(S2) - rel_ref)
-                    sigma = 1.0 if delta >= 0 else -1.0
-                    f_contact = sy.penalty_force_n(
-                        ct.hub_stiffness_n_m, ct.hub_damping_n_s_m, x - self._hub_surface_m(delta),
-                        v + sigma * slip * self.travel_per_rad)
-                    t_chamfer = -sigma * sy.chamfer_torque_nm(ch, f_contact, sleeve_forward=v >= 0.0)
-                    t_cone = -self.visc_contact * slip
-                elif not locked:                               # LOCKED: in the dog gaps, free play
-                    t_cone = -self.visc_contact * slip
-                    d = hub_off + q.item(G2) - q.item(S2) - rel_ref
-                    if abs(d) > gap:                           # on a dog flank
-                        dog_contact, dog_sign = True, (1.0 if d > 0 else -1.0)
-                        t_dog = -(ct.dog_stiffness_nm_rad * (d - dog_sign * gap)
-                                  + ct.dog_damping_nm_s_rad * slip)
-                ramp = v / v_reg                   # = sy.seal_drag_regularised_n(sl, v, v_reg)
-                ramp = 1.0 if ramp > 1.0 else -1.0 if ramp < -1.0 else ramp
-                drag = sl.seal_drag_coulomb_n * ramp + sl.seal_drag_viscous_n_s_m * v
-                v += (f_act - drag - resist - f_contact) / sl.mass_kg * h
-                x += v * h
-                if phase == LOCKED and x >= sl.engaged_position_m:   # end stop
-                    x, v = sl.engaged_position_m, 0.0
-                f_axial = f_contact if phase in (BLOCKING, UNBLOCKING, INDEXING) else \
-                    f_act if f_act > 0.0 else 0.0
-            if phase != BLOCKING:
-                t_sync = t_cone if phase == UNBLOCKING else t_cone + t_chamfer
-            # ---- powertrain sub-step ----------------------------------------------------
-            if locked or (stuck and phase == BLOCKING):
-                ur = self.T.T @ u - self.kd_r * d_off
-                d_red = d_red or self._discretisation(True, h)
-                qr, wr = d_red.step(q[self.keep], w[self.keep], ur)
-                q[self.keep], w[self.keep] = qr, wr
-                q[G2], w[G2] = q[S2] + d_off, w[S2]
-            else:
-                u[G2] += t_sync
-                u[S2] -= t_sync
-                if dog_contact:       # flank spring-damper inside the exact step, offset in u
-                    k0 = ct.dog_stiffness_nm_rad * (rel_ref - hub_off + dog_sign * gap)
-                    u[G2] += k0
-                    u[S2] -= k0
-                    d_dog = d_dog or self._discretisation("dog", h)
-                    np.dot(d_dog.PhiGamma, X, out=Y)
-                else:
-                    np.dot(d_open.PhiGamma, X, out=Y)
-                X[:2 * n] = Y                                  # q, w views now hold the step's end
-                if phase == BLOCKING and not stuck and slip != 0.0 and (w[G2] > w[S2]) != (slip > 0):
-                    stuck = True                               # slip crossed zero: stick
-                    w[G2] = w[S2] = (self.jg2 * w[G2] + self.js2 * w[S2]) / (self.jg2 + self.js2)
-                    d_off = q[G2] - q[S2]
-            t_sync += t_dog
-            # ---- phase boundaries -------------------------------------------------------
-            rel = q.item(G2) - q.item(S2)
-            if phase == DETENT and x <= 0.0 or phase == FREE_FLY_RING and x <= 0.0:
-                x, v, phase = 0.0, 0.0, NEUTRAL
-            elif phase == DETENT and x >= sl.detent_travel_m:
-                phase = FREE_FLY_RING
-            elif phase == FREE_FLY_RING and x >= x_ring:       # sleeve meets the ring chamfers
-                phase, stuck = BLOCKING, False
-                s = 1 if w[G2] >= w[S2] else -1
-            elif phase == UNBLOCKING:
-                progress = -s * (rel - rel_ref)
-                if progress <= 0.0:                            # ring back on its lug
-                    phase, stuck = BLOCKING, False
-                elif progress >= self.unblock_angle_rad:       # ring chamfers passed
-                    phase, stuck, rel_ref = FREE_FLY_HUB, False, rel
-            elif phase in (FREE_FLY_HUB, INDEXING):
-                delta = self._wrap_hub(hub_off + rel - rel_ref)
-                if abs(delta) <= gap:
-                    if x >= sl.hub_contact_position_m + self.hub_depth:   # into the dog gaps
-                        phase, hub_off, rel_ref = LOCKED, delta, rel
-                    else:
-                        phase = FREE_FLY_HUB
-                elif x > self._hub_surface_m(delta):
-                    phase = INDEXING
-                else:
-                    phase = FREE_FLY_HUB
-            elif phase == LOCKED and dog_contact and dog_sign * (w[G2] - w[S2]) <= 0.0:
-                # the flank impact has stopped the relative motion (peak compression): merge
-                # the pair; momentum exact, the contact's stored energy is dropped (restitution
-                # 0 from here on, see docs/SYNCHRONISER.md)
-                locked, stuck = True, False
-                w_common = (self.jg2 * w[G2] + self.js2 * w[S2]) / (self.jg2 + self.js2)
-                impulse_nm = self.jg2 * (w_common - w[G2]) / dt
-                w[G2] = w[S2] = w_common
-                d_off = q[G2] - q[S2]
-            # ---- in-step events (at the end of this sub-step) and peaks -------------------
-            if phase != ph_sub:
-                ev_t.append(t0 + (i_sub + 1) * h)
-                ev_k.append(phase)
-            if stuck != stuck_sub:
-                ev_t.append(t0 + (i_sub + 1) * h)
-                ev_k.append(EVENT_CONE_STICK if stuck else EVENT_CONE_SLIP)
-            f_applied = f_act if phase != NEUTRAL else 0.0
-            a_cone += t_cone
-            a_chamfer += t_chamfer
-            a_sync += t_sync
-            a_axial += f_axial
-            if f_applied > p_applied:
-                p_applied = f_applied
-            if f_axial > p_axial:
-                p_axial = f_axial
-            if t_dog != 0.0 and abs(t_dog) > p_dog:
-                p_dog = abs(t_dog)
-            if ph_sub == BLOCKING or ph_sub == UNBLOCKING:
-                if abs(t_sync) > p_sync:
-                    p_sync = abs(t_sync)
-                if f_contact > p_ring:
-                    p_ring = f_contact
-            elif ph_sub == INDEXING:
-                if abs(t_sync) > p_index:
-                    p_index = abs(t_sync)
-                if f_contact > p_hub:
-                    p_hub = f_contact
-        new_state = PlantState(state.time_s + dt, q.copy(), w.copy(), x, v, phase, stuck, locked, s,
-                               rel_ref, hub_off, d_off)
-        k = 1.0 / n_sub
-        return new_state, self._outputs(new_state, a_cone * k, a_chamfer * k, a_sync * k, a_axial * k,
-                                        t_v, abs(impulse_nm),
-                                        (tuple(ev_t), tuple(ev_k), p_sync, p_axial, p_index, p_dog,
-                                         p_ring, p_hub, p_applied))
-
-    def _hub_surface_m(self, delta: float) -> float:
-        """Sleeve position when its tooth tip touches the hub chamfer at relative angle delta."""
-        return self.sp.sleeve.hub_contact_position_m \
-            + (self.half_pitch - abs(delta)) * self.travel_per_rad
+        X = np.empty(3 * n)                   # [q, w, u]: updated in place by the core
+        X[:n], X[n:2 * n] = state.angle_rad, state.speed_rad_s
+        pg_open, pg_red, pg_dog = self._phi_gammas(dt / n_sub)
+        f_tab = np.array(inputs.force_table_n, dtype=np.float64)
+        e_tab = np.array(inputs.engine_table_torque_nm, dtype=np.float64)
+        ev_t, ev_k = np.empty(2 * n_sub), np.empty(2 * n_sub, dtype=np.int64)
+        res = np.empty(len(core.RESULTS))
+        core.advance(
+            self._core_params, X, self._keep_idx, pg_open, pg_red, pg_dog, self._TT, self.kd_r,
+            self._K_gs, self._C_gs,
+            float(state.sleeve_position_m), float(state.sleeve_velocity_m_s), int(state.phase),
+            bool(state.cone_stuck), bool(state.locked), int(state.slip_sign),
+            float(state.rel_ref_rad), float(state.hub_offset_rad), float(state.merge_offset_rad),
+            float(state.time_s), float(dt), int(n_sub),
+            float(inputs.piston_force_n), float(inputs.force_velocity_gradient_n_s_m),
+            float(inputs.force_velocity_m_s), f_tab, float(inputs.force_table_step_s),
+            e_tab, float(inputs.engine_table_crank_angle_start_rad),
+            float(inputs.engine_table_crank_angle_step_rad),
+            self._engine_angle_offset(inputs, X.item(pt.ENGINE)), float(inputs.engine_torque_nm),
+            ev_t, ev_k, res)
+        r = res.tolist()
+        n_ev = int(r[core.R_N_EVENTS])
+        new_state = PlantState(state.time_s + dt, X[:n].copy(), X[n:2 * n].copy(),
+                               r[core.R_X], r[core.R_V], int(r[core.R_PHASE]),
+                               bool(r[core.R_STUCK]), bool(r[core.R_LOCKED]),
+                               int(r[core.R_SLIP_SIGN]), r[core.R_REL_REF], r[core.R_HUB_OFF],
+                               r[core.R_D_OFF])
+        return new_state, self._outputs(
+            new_state, r[core.R_CONE], r[core.R_CHAMFER], r[core.R_SYNC], r[core.R_AXIAL],
+            r[core.R_T_V], r[core.R_IMPULSE],
+            (tuple(ev_t[:n_ev].tolist()), tuple(ev_k[:n_ev].tolist()), *r[core.PEAK_SLICE]))
 
     def _outputs(self, st: PlantState, t_cone, t_chamfer, t_sync, f_axial, t_v, impulse,
                  tail=_NO_TAIL):

@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from dct_sim.physics.jit import kernel
 from dct_sim.schema import spec
 
 
@@ -123,28 +124,57 @@ class SynchroniserParams:
         return None
 
 
+# Each law is a compiled scalar kernel (dct_sim.physics.jit) of plain numbers, which the plant's
+# sub-step loop calls; the ``*_n`` / ``*_nm`` functions below take the parameter records and
+# call the same kernel.
+
 # --- eq. 4: cone clutch -------------------------------------------------------------------
+
+@kernel
+def viscous_coefficient(viscosity_pa_s, mean_radius_m, half_generatrix_m, film_m):
+    return 4.0 * math.pi * viscosity_pa_s * mean_radius_m ** 3.0 * half_generatrix_m / film_m
+
+
+@kernel
+def film_thickness(film_neutral_m, film_contact_m, sleeve_position_m, ring_contact_position_m):
+    f = min(max(sleeve_position_m / ring_contact_position_m, 0.0), 1.0)
+    return film_neutral_m + f * (film_contact_m - film_neutral_m)
+
+
+@kernel
+def cone_friction(friction, axial_force_n, mean_radius_m, cone_angle_rad):
+    return friction * max(axial_force_n, 0.0) * mean_radius_m / math.sin(cone_angle_rad)
+
 
 def viscous_cone_coefficient(cone: ConeParams, film_m: float) -> float:
     """Viscous cone drag coefficient 4*pi*mu*Rc^3*b/h (N m s/rad), eq. 4 part 1."""
-    return 4.0 * math.pi * cone.oil_viscosity_pa_s * cone.mean_radius_m ** 3 \
-        * cone.half_generatrix_m / film_m
+    return viscous_coefficient(cone.oil_viscosity_pa_s, cone.mean_radius_m, cone.half_generatrix_m,
+                               film_m)
 
 
 def oil_film_m(cone: ConeParams, sleeve_position_m: float, ring_contact_position_m: float) -> float:
     """Cone separation: squeezed linearly from its neutral value to the contact value as the
     sleeve pushes the ring towards the cone."""
-    f = min(max(sleeve_position_m / ring_contact_position_m, 0.0), 1.0)
-    return cone.oil_film_neutral_m + f * (cone.oil_film_contact_m - cone.oil_film_neutral_m)
+    return film_thickness(cone.oil_film_neutral_m, cone.oil_film_contact_m, sleeve_position_m,
+                          ring_contact_position_m)
 
 
 def cone_friction_torque_nm(cone: ConeParams, axial_force_n: float, static: bool = False) -> float:
     """Coulomb cone torque f*F*Rc/sin(alpha), eq. 4 parts 2 and 4 (magnitude, >= 0)."""
     f = cone.friction_static if static else cone.friction_dynamic
-    return f * max(axial_force_n, 0.0) * cone.mean_radius_m / math.sin(cone.cone_angle_rad)
+    return cone_friction(f, axial_force_n, cone.mean_radius_m, cone.cone_angle_rad)
 
 
 # --- eq. 5: chamfers ----------------------------------------------------------------------
+
+@kernel
+def chamfer_torque(pitch_radius_m, chamfer_angle_rad, friction, axial_force_n, sleeve_forward):
+    t, f = math.tan(chamfer_angle_rad), friction
+    F = max(axial_force_n, 0.0)
+    if sleeve_forward:
+        return F * pitch_radius_m * (1.0 - f * t) / (f + t)
+    return F * pitch_radius_m * (1.0 + f * t) / (t - f)
+
 
 def chamfer_torque_nm(chamfer: ChamferParams, axial_force_n: float, sleeve_forward: bool = True) -> float:
     """Chamfer (blocking / indexing) torque magnitude from the axial force, eq. 5.
@@ -153,11 +183,8 @@ def chamfer_torque_nm(chamfer: ChamferParams, axial_force_n: float, sleeve_forwa
     T = F*R*(1 - f*tan(phi))/(f + tan(phi)). Pushed backward by the chamfer, friction reverses:
     T = F*R*(1 + f*tan(phi))/(tan(phi) - f) (Hoshino's direction change).
     """
-    t, f = math.tan(chamfer.chamfer_angle_rad), chamfer.friction
-    F = max(axial_force_n, 0.0)
-    if sleeve_forward:
-        return F * chamfer.pitch_radius_m * (1.0 - f * t) / (f + t)
-    return F * chamfer.pitch_radius_m * (1.0 + f * t) / (t - f)
+    return chamfer_torque(chamfer.pitch_radius_m, chamfer.chamfer_angle_rad, chamfer.friction,
+                          float(axial_force_n), bool(sleeve_forward))
 
 
 def hub_half_pitch_rad(chamfer: ChamferParams) -> float:
@@ -177,25 +204,48 @@ def chamfer_travel_per_rad_m(chamfer: ChamferParams) -> float:
 
 # --- eqs. 6 and 7: sleeve resistances ------------------------------------------------------
 
+@kernel
+def detent_force(preload_n, peak_force_n, peak_position_m, travel_m, x):
+    if x < 0.0 or x >= travel_m:
+        return 0.0
+    if x < peak_position_m:
+        return preload_n + (peak_force_n - preload_n) * x / peak_position_m
+    return peak_force_n * (travel_m - x) / (travel_m - peak_position_m)
+
+
+@kernel
+def seal_drag(coulomb_n, viscous_n_s_m, velocity_m_s):
+    if velocity_m_s == 0.0:
+        return 0.0
+    return math.copysign(coulomb_n, velocity_m_s) + viscous_n_s_m * velocity_m_s
+
+
+@kernel
+def unit_ramp(r):
+    """r clamped to [-1, 1]: a Coulomb sign regularised linearly near zero."""
+    return 1.0 if r > 1.0 else -1.0 if r < -1.0 else r
+
+
+@kernel
+def seal_drag_regularised(coulomb_n, viscous_n_s_m, velocity_m_s, v_reg_m_s):
+    return coulomb_n * unit_ramp(velocity_m_s / v_reg_m_s) + viscous_n_s_m * velocity_m_s
+
+
+@kernel
+def ring_slide_friction(ring_slide_friction_coefficient, ring_torque_nm, pitch_radius_m):
+    return ring_slide_friction_coefficient * abs(ring_torque_nm) / pitch_radius_m
+
+
 def detent_force_n(sleeve: SleeveParams, position_m: float) -> float:
     """Detent resistance (>= 0, against forward motion): preload rising to the peak, then
     falling to zero at the end of the detent travel."""
-    x = position_m
-    if x < 0.0 or x >= sleeve.detent_travel_m:
-        return 0.0
-    if x < sleeve.detent_peak_position_m:
-        return sleeve.detent_preload_n + (sleeve.detent_peak_force_n - sleeve.detent_preload_n) \
-            * x / sleeve.detent_peak_position_m
-    return sleeve.detent_peak_force_n * (sleeve.detent_travel_m - x) \
-        / (sleeve.detent_travel_m - sleeve.detent_peak_position_m)
+    return detent_force(sleeve.detent_preload_n, sleeve.detent_peak_force_n,
+                        sleeve.detent_peak_position_m, sleeve.detent_travel_m, float(position_m))
 
 
 def seal_drag_n(sleeve: SleeveParams, velocity_m_s: float) -> float:
     """Seal drag F_L (signed, opposing velocity)."""
-    if velocity_m_s == 0.0:
-        return 0.0
-    return math.copysign(sleeve.seal_drag_coulomb_n, velocity_m_s) \
-        + sleeve.seal_drag_viscous_n_s_m * velocity_m_s
+    return seal_drag(sleeve.seal_drag_coulomb_n, sleeve.seal_drag_viscous_n_s_m, float(velocity_m_s))
 
 
 def squeeze_film_n(sleeve: SleeveParams, velocity_m_s: float) -> float:
@@ -205,17 +255,18 @@ def squeeze_film_n(sleeve: SleeveParams, velocity_m_s: float) -> float:
 
 def ring_slide_friction_n(sleeve: SleeveParams, chamfer: ChamferParams, ring_torque_nm: float) -> float:
     """Friction as the sleeve slides over the ring, f_R * T / R_I (eq. 7, magnitude)."""
-    return sleeve.ring_slide_friction * abs(ring_torque_nm) / chamfer.pitch_radius_m
+    return ring_slide_friction(sleeve.ring_slide_friction, float(ring_torque_nm), chamfer.pitch_radius_m)
 
 
 def seal_drag_regularised_n(sleeve: SleeveParams, velocity_m_s: float, v_reg_m_s: float) -> float:
     """Seal drag F_L (signed) with the Coulomb part ramped linearly below ``v_reg_m_s``, so a
     sleeve held in contact (velocity oscillating about zero) sees no force chatter."""
-    c = sleeve.seal_drag_coulomb_n * max(-1.0, min(1.0, velocity_m_s / v_reg_m_s))
-    return c + sleeve.seal_drag_viscous_n_s_m * velocity_m_s
+    return seal_drag_regularised(sleeve.seal_drag_coulomb_n, sleeve.seal_drag_viscous_n_s_m,
+                                 float(velocity_m_s), float(v_reg_m_s))
 
 
-def penalty_force_n(stiffness: float, damping: float, penetration: float, rate: float) -> float:
+@kernel
+def penalty_force_n(stiffness, damping, penetration, rate):
     """Compressive spring-damper contact force (>= 0): zero when apart, never pulling."""
     if penetration <= 0.0:
         return 0.0

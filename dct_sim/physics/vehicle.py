@@ -1,4 +1,4 @@
-"""Vehicle resistance torque at the wheels (paper Section 3.5, eq. 9). ROS-free, ``math`` only.
+"""Vehicle resistance torque at the wheels (paper Section 3.5, eq. 9). ROS-free; compiled (dct_sim.physics.jit).
 
     T_V = (1/2 rho_air A_v C_D V^2 + M_v g C_T) R_W,      V = omega_wheel R_W
 
@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from dct_sim.physics.jit import kernel
 from dct_sim.schema import spec
 
 
@@ -34,15 +35,30 @@ def vehicle_speed_m_s(params: VehicleParams, wheel_speed_rad_s: float) -> float:
     return wheel_speed_rad_s * params.wheel_radius_m
 
 
-def resistance_torque_nm(params: VehicleParams, wheel_speed_rad_s: float) -> float:
-    """T_V of eq. 9 at the wheel speed (rad/s), signed with the speed (see the module doc)."""
-    r = params.wheel_radius_m
+@kernel
+def resistance_torque(wheel_radius_m, road_grade_rad, mass_kg, gravity_m_s2, air_density_kg_m3,
+                      frontal_area_m2, drag_coefficient, rolling_resistance_coefficient,
+                      wheel_speed_rad_s):
+    """T_V of eq. 9 from plain numbers (compiled; :func:`resistance_torque_nm` takes the record)."""
+    r = wheel_radius_m
     v = wheel_speed_rad_s * r
-    grade = params.road_grade_rad
-    weight = params.mass_kg * params.gravity_m_s2
+    grade = road_grade_rad
+    weight = mass_kg * gravity_m_s2
     incline = weight * math.sin(grade) * r if grade else 0.0
     if v == 0.0:
         return incline
-    drag = 0.5 * params.air_density_kg_m3 * params.frontal_area_m2 * params.drag_coefficient * v * v
-    rolling = weight * params.rolling_resistance_coefficient * (math.cos(grade) if grade else 1.0)
+    drag = 0.5 * air_density_kg_m3 * frontal_area_m2 * drag_coefficient * v * v
+    rolling = weight * rolling_resistance_coefficient * (math.cos(grade) if grade else 1.0)
     return math.copysign((drag + rolling) * r, v) + incline
+
+
+def resistance_parameters(params: VehicleParams) -> tuple:
+    """The record's numbers in :func:`resistance_torque`'s order."""
+    return (params.wheel_radius_m, params.road_grade_rad, params.mass_kg, params.gravity_m_s2,
+            params.air_density_kg_m3, params.frontal_area_m2, params.drag_coefficient,
+            params.rolling_resistance_coefficient)
+
+
+def resistance_torque_nm(params: VehicleParams, wheel_speed_rad_s: float) -> float:
+    """T_V of eq. 9 at the wheel speed (rad/s), signed with the speed (see the module doc)."""
+    return resistance_torque(*resistance_parameters(params), float(wheel_speed_rad_s))
