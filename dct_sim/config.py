@@ -129,6 +129,15 @@ class SimConfig:
                 changes[new] = changes.pop(old)
         return dataclasses.replace(self, scenario=dataclasses.replace(self.scenario, **changes))
 
+    def with_internal_steps_scaled(self, factor: float) -> "SimConfig":
+        """Every internal step (the plant's sub-steps, quiet and fine, and the hydraulic
+        sub-step) times ``factor``; the exchange step unchanged: the convergence studies' knob."""
+        sc = self.scenario
+        cfg = self.replace_scenario(plant_max_sub_step_s=sc.plant_max_sub_step_s * factor,
+                                    plant_input_sub_step_s=sc.plant_input_sub_step_s * factor)
+        return dataclasses.replace(cfg, hydraulics=dataclasses.replace(
+            self.hydraulics, sub_step_s=self.hydraulics.sub_step_s * factor))
+
 
 def config_dir() -> Path:
     """Where the shipped config lives: $DCT_SIM_CONFIG_DIR, the source tree, or share/dct_sim."""

@@ -323,14 +323,54 @@ class SliderCrank:
         return r * (cs + np.cos(2.0 * th) / root + (sn * cs) ** 2 / root ** 3)
 
 
-def _wiebe_rate(params: HarmonicParams, alpha_deg: float) -> float:
+@kernel
+def wiebe_rate(combustion_start_deg, combustion_duration_deg, efficiency, form, alpha_deg):
     """d x_b / d theta (per rad) at crank angle ``alpha_deg`` after firing TDC (may be < 0)."""
-    y = (alpha_deg - params.combustion_start_deg) / params.combustion_duration_deg
+    y = (alpha_deg - combustion_start_deg) / combustion_duration_deg
     if y <= 0.0 or y >= 1.0:        # released: 1 - exp(-a) of Q, the rest never
         return 0.0
-    a, m = params.wiebe_efficiency, params.wiebe_form
+    a, m = efficiency, form
     return (a * (m + 1.0) * y ** m * math.exp(-a * y ** (m + 1.0))
-            / math.radians(params.combustion_duration_deg))
+            / math.radians(combustion_duration_deg))
+
+
+@kernel
+def _closed_cycle(r, l, area, v_c, n, wiebe, k0, k1, step_deg, n_sub, p_m, p_q):
+    """The closed part of one cylinder's cycle (IVC at table index k0 to EVO at k1), RK4 with
+    ``n_sub`` steps per table step, into ``p_m`` (unit intake pressure) and ``p_q`` (unit heat);
+    ``wiebe``: (combustion start deg, duration deg, efficiency, form)."""
+    lam = l / r
+    n_steps = p_m.shape[0]
+    h = math.radians(step_deg) / n_sub
+    pm, pq = 1.0, 0.0
+    th = math.radians(540.0)
+    for k in range(k0, k1 + 1):
+        p_m[k % n_steps], p_q[k % n_steps] = pm, pq
+        if k == k1:
+            break
+        for _ in range(n_sub):
+            a1m, a1q = _pressure_rates(r, l, lam, area, v_c, n, wiebe, th, pm, pq)
+            a2m, a2q = _pressure_rates(r, l, lam, area, v_c, n, wiebe, th + h / 2,
+                                       pm + h / 2 * a1m, pq + h / 2 * a1q)
+            a3m, a3q = _pressure_rates(r, l, lam, area, v_c, n, wiebe, th + h / 2,
+                                       pm + h / 2 * a2m, pq + h / 2 * a2q)
+            a4m, a4q = _pressure_rates(r, l, lam, area, v_c, n, wiebe, th + h, pm + h * a3m,
+                                       pq + h * a3q)
+            pm += h / 6 * (a1m + 2 * a2m + 2 * a3m + a4m)
+            pq += h / 6 * (a1q + 2 * a2q + 2 * a3q + a4q)
+            th += h
+
+
+@kernel
+def _pressure_rates(r, l, lam, area, v_c, n, wiebe, th, pm, pq):
+    """d/dtheta of the unit pressures: polytropic compression/expansion plus heat release."""
+    sn = math.sin(th)
+    vol = v_c + area * (r * (1.0 - math.cos(th)) + l - math.sqrt(l ** 2.0 - (r * sn) ** 2.0))
+    dvol = area * r * (sn + math.sin(2.0 * th) / (2.0 * math.sqrt(lam * lam - sn * sn)))
+    k = -n * dvol / vol
+    src = (n - 1.0) / vol * wiebe_rate(wiebe[0], wiebe[1], wiebe[2], wiebe[3],
+                                       math.degrees(th) - 720.0)
+    return k * pm, k * pq + src
 
 
 def _unit_pressures(params: HarmonicParams, step_deg: float, n_steps: int):
@@ -340,23 +380,6 @@ def _unit_pressures(params: HarmonicParams, step_deg: float, n_steps: int):
     area = math.pi * params.bore_m ** 2 / 4.0
     v_d = area * params.stroke_m
     v_c = v_d / (params.compression_ratio - 1.0)
-    r, lam = geo.r, geo.l / geo.r
-    n = params.polytropic_exponent
-
-    def vol(th):
-        sn = math.sin(th)
-        return v_c + area * (r * (1.0 - math.cos(th)) + geo.l - math.sqrt(geo.l ** 2 - (r * sn) ** 2))
-
-    def dvol(th):
-        sn = math.sin(th)
-        return area * r * (sn + math.sin(2.0 * th) / (2.0 * math.sqrt(lam * lam - sn * sn)))
-
-    def rhs(th, pm, pq):
-        v = vol(th)
-        k = -n * dvol(th) / v
-        src = (n - 1.0) / v * _wiebe_rate(params, math.degrees(th) - 720.0)
-        return k * pm, k * pq + src
-
     p_m = np.empty(n_steps)
     p_q = np.empty(n_steps)
     # open strokes: exhaust (180, 360] deg, intake (360, 540) deg; heat release absent
@@ -367,22 +390,11 @@ def _unit_pressures(params: HarmonicParams, step_deg: float, n_steps: int):
         elif 360.0 < deg < 540.0:
             p_m[k], p_q[k] = 1.0, 0.0
     # closed part: IVC at 540 deg (BDC) through firing TDC (720 = 0) to EVO at 900 = 180 deg
-    h = math.radians(step_deg) / _RK4_SUBSTEPS
-    k0, k1 = round(540.0 / step_deg), round(900.0 / step_deg)
-    pm, pq = 1.0, 0.0
-    th = math.radians(540.0)
-    for k in range(k0, k1 + 1):
-        p_m[k % n_steps], p_q[k % n_steps] = pm, pq
-        if k == k1:
-            break
-        for _ in range(_RK4_SUBSTEPS):
-            a1 = rhs(th, pm, pq)
-            a2 = rhs(th + h / 2, pm + h / 2 * a1[0], pq + h / 2 * a1[1])
-            a3 = rhs(th + h / 2, pm + h / 2 * a2[0], pq + h / 2 * a2[1])
-            a4 = rhs(th + h, pm + h * a3[0], pq + h * a3[1])
-            pm += h / 6 * (a1[0] + 2 * a2[0] + 2 * a3[0] + a4[0])
-            pq += h / 6 * (a1[1] + 2 * a2[1] + 2 * a3[1] + a4[1])
-            th += h
+    wiebe = np.array((params.combustion_start_deg, params.combustion_duration_deg,
+                      params.wiebe_efficiency, params.wiebe_form), dtype=np.float64)
+    _closed_cycle(geo.r, geo.l, area, v_c, float(params.polytropic_exponent), wiebe,
+                  round(540.0 / step_deg), round(900.0 / step_deg), float(step_deg),
+                  _RK4_SUBSTEPS, p_m, p_q)
     return p_m, p_q
 
 
