@@ -398,6 +398,35 @@ def _unit_pressures(params: HarmonicParams, step_deg: float, n_steps: int):
     return p_m, p_q
 
 
+@kernel
+def _torque_at(rows, x, p_ivc, q, speed_rad_s, friction):
+    """The harmonic torque at table coordinate x (crank angle / table step, wrapped), linear
+    between the nodes of ``rows`` (motored, heat, base, inertia)."""
+    n = rows.shape[1]
+    k = int(x)
+    if k >= n:
+        k = n - 1
+    f = x - k
+    k1 = k + 1 if k + 1 < n else 0
+    m = rows[0, k] + f * (rows[0, k1] - rows[0, k])
+    h = rows[1, k] + f * (rows[1, k1] - rows[1, k])
+    b = rows[2, k] + f * (rows[2, k1] - rows[2, k])
+    i = rows[3, k] + f * (rows[3, k1] - rows[3, k])
+    return p_ivc * m + q * h + b + speed_rad_s * speed_rad_s * i - friction
+
+
+@kernel
+def _torque_at_nodes(rows, k0, k1, p_ivc, q, speed_rad_s, friction):
+    """The harmonic torque at the table nodes k0..k1 (continued periodically)."""
+    n = rows.shape[1]
+    w2 = speed_rad_s * speed_rad_s
+    out = np.empty(k1 - k0 + 1)
+    for j in range(k1 - k0 + 1):
+        i = (k0 + j) % n
+        out[j] = p_ivc * rows[0, i] + q * rows[1, i] + rows[2, i] + w2 * rows[3, i] - friction
+    return out
+
+
 class HarmonicEngine:
     """Fig. 5 (b): crank-angle resolved torque of the in-line four-stroke engine.
 
@@ -451,12 +480,9 @@ class HarmonicEngine:
                 if self.heat_release_j(w, u) < -1e-9:
                     raise ValueError(f"harmonic engine: the mean map at {w} rad/s, throttle {u} "
                                      "needs a negative heat release")
-        # hot-path copies: Python lists, base table folds the crankcase term
-        base = tables["cc"] * -self.p_cc
-        self._tm = [float(v) for v in tables["m"]]
-        self._tq = [float(v) for v in tables["q"]]
-        self._tb = [float(v) for v in base]
-        self._ti = [float(v) for v in tables["i"]]
+        # the kernels' operand: rows motored, heat, base (folds the crankcase term), inertia
+        self._rows = np.ascontiguousarray(np.stack(
+            [tables["m"], tables["q"], tables["cc"] * -self.p_cc, tables["i"]]), dtype=np.float64)
         self._inv_step = 1.0 / self.step_rad
 
     # --- calibration -------------------------------------------------------
@@ -494,18 +520,8 @@ class HarmonicEngine:
 
     def torque(self, speed_rad_s: float, crank_angle_rad: float, throttle: float) -> float:
         p_ivc, q, friction = self._operating_point(speed_rad_s, throttle)
-        x = wrap_crank_angle(crank_angle_rad) * self._inv_step
-        k = int(x)
-        if k >= self.n_steps:
-            k = self.n_steps - 1
-        f = x - k
-        k1 = k + 1 if k + 1 < self.n_steps else 0
-        tm, tq, tb, ti = self._tm, self._tq, self._tb, self._ti
-        m = tm[k] + f * (tm[k1] - tm[k])
-        h = tq[k] + f * (tq[k1] - tq[k])
-        b = tb[k] + f * (tb[k1] - tb[k])
-        i = ti[k] + f * (ti[k1] - ti[k])
-        return p_ivc * m + q * h + b + speed_rad_s * speed_rad_s * i - friction
+        return _torque_at(self._rows, wrap_crank_angle(crank_angle_rad) * self._inv_step,
+                          float(p_ivc), float(q), float(speed_rad_s), float(friction))
 
     def torque_array(self, speed_rad_s: float, theta_rad, throttle: float) -> np.ndarray:
         """Vectorised ``torque`` at constant speed and throttle over angles ``theta_rad``."""
@@ -556,14 +572,9 @@ class HarmonicEngine:
         k1 = math.ceil(hi * self._inv_step) + TABLE_MARGIN_STEPS
         # torque() at the grid nodes, with the speed and throttle terms evaluated once
         p_ivc, q, friction = self._operating_point(speed_rad_s, throttle)
-        w2 = speed_rad_s * speed_rad_s
-        n = self.n_steps
-        tm, tq, tb, ti = self._tm, self._tq, self._tb, self._ti
-        table = []
-        for k in range(k0, k1 + 1):
-            i = k % n
-            table.append(p_ivc * tm[i] + q * tq[i] + tb[i] + w2 * ti[i] - friction)
-        return k0 * self.step_rad, self.step_rad, tuple(table)
+        table = _torque_at_nodes(self._rows, k0, k1, float(p_ivc), float(q), float(speed_rad_s),
+                                 float(friction))
+        return k0 * self.step_rad, self.step_rad, tuple(table.tolist())
 
 
 def make_engine(params: EngineParams, model: str) -> MeanTorqueEngine | HarmonicEngine:
