@@ -21,6 +21,7 @@ docs/RELIABILITY.md.
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import signal
@@ -187,9 +188,10 @@ class NodeSet:
         m = re.findall(r"\[\d+ steps in ([0-9.]+) s wall", text)
         return float(m[-1]) if m else None
 
-    def final_progress(self, h: float) -> str | None:
+    def final_progress(self, h: float, end: "RunEnd | None" = None) -> str | None:
         """The run's last progress line, from sim_clock's own last line (its last status may not
-        reach us: it exits right after publishing it)."""
+        reach us: it exits right after publishing it); with ``end``, its percent (100 % when
+        done)."""
         try:
             text = self.logs["sim_clock"].read_text(errors="replace")
         except (KeyError, OSError):
@@ -199,7 +201,9 @@ class NodeSet:
         if not m:
             return None
         state, steps, wall, rate = m[-1]
-        return (f"  {state}: t = {(int(steps) - 1) * h * 1e3:7.1f} ms, {steps} steps in "
+        t_s = (int(steps) - 1) * h
+        share = "" if end is None else f" ({end.percent(t_s, state == 'done'):5.1f} %)"
+        return (f"  {state}: t = {t_s * 1e3:7.1f} ms{share}, {steps} steps in "
                 f"{float(wall):.3f} s, {int(rate):7d} steps/s")
 
     def final_reason(self) -> str:
@@ -224,39 +228,90 @@ class NodeSet:
 
 
 class StatusWatcher:
-    """An rclpy node in this process that follows /dct/run/status."""
+    """An rclpy node in this process that follows /dct/run/status -- the statuses of our own
+    sim_clock only: the process ``master_pid`` (the pid its GUID prefix carries,
+    ``protocol.from_process``). Anyone else's status is counted and named (``foreign``,
+    :meth:`foreign_news`), never shown as progress, and never ends, pauses or fails the run."""
 
-    def __init__(self):
+    def __init__(self, master_pid: int | None = None, end: "RunEnd | None" = None):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
+        from rclpy.serialization import deserialize_message
         from rclpy.signals import SignalHandlerOptions
         from dct_interfaces.msg import RunStatus
         from dct_sim import topics
+        from dct_sim.nodes import protocol
         self.context = rclpy.Context()
         rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node("dct_sim_run_watcher", context=self.context,
                                       start_parameter_services=False)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
+        self.master_pid = master_pid
+        self.end = end
         self.last = None
+        self.last_at = 0.0                 # when ``last`` arrived
         self.final = None                  # the last DONE/FAILED status (it has the reason)
         self.first_running: tuple[float, int] | None = None
         self.end_wall: float | None = None
         self.heard = time.monotonic()
+        self.foreign = 0                   # statuses from other publishers, ignored
+        self._outsiders: dict[bytes, tuple[float, str | None]] = {}   # prefix -> (seen, name)
         self.RS = RunStatus
-        self.node.create_subscription(RunStatus, topics.RUN_STATUS, self._on_status,
-                                      topics.qos_for(topics.RUN_STATUS))
+        self._protocol, self._topic = protocol, topics.RUN_STATUS
+        self._deserialize = deserialize_message
+        self.node.create_subscription(RunStatus, topics.RUN_STATUS, self._on_raw,
+                                      topics.qos_for(topics.RUN_STATUS), raw=True)
+
+    def _on_raw(self, data, info) -> None:
+        prefix = self._protocol.guid_prefix(info)
+        if self.master_pid is not None and not self._protocol.from_process(prefix,
+                                                                            self.master_pid):
+            self.foreign += 1
+            self._outsiders.setdefault(prefix, (time.monotonic(), None))
+            return
+        try:
+            msg = self._deserialize(data, self.RS)
+        except Exception:   # noqa: BLE001 - cannot be our sim_clock's
+            return
+        self._on_status(msg)
 
     def _on_status(self, msg) -> None:
         self.last = msg
         now = time.monotonic()
-        self.heard = now
+        self.heard = self.last_at = now
+        if self.end is not None:
+            self.end.note(msg.sim_time_s, msg.phase)
         if msg.state == self.RS.STATE_RUNNING and self.first_running is None:
             self.first_running = (now, msg.step)
         if msg.state in (self.RS.STATE_DONE, self.RS.STATE_FAILED):
             self.final = msg
             if self.end_wall is None:
                 self.end_wall = now
+
+    def foreign_news(self, now: float, wait_s: float = 3.0) -> list[str]:
+        """A warning per publisher of statuses that are not our sim_clock's, once: as soon as
+        the graph names it, or after ``wait_s`` with its GUID prefix."""
+        out = []
+        for prefix, (seen, said) in list(self._outsiders.items()):
+            if said is not None:
+                continue
+            name = self._protocol.publisher_name(self.node, self._topic, prefix)
+            if name is None and now - seen < wait_s:
+                continue
+            name = name or f"publisher {prefix.hex() or 'unknown'}"
+            self._outsiders[prefix] = (seen, name)
+            out.append(f"dct-sim run: warning: ignored a run status from {name} "
+                       f"({self._topic}): not this run's sim_clock (process {self.master_pid})")
+        return out
+
+    def foreign_summary(self) -> str | None:
+        if not self.foreign:
+            return None
+        names = [self._protocol.publisher_name(self.node, self._topic, p) or n or
+                 f"publisher {p.hex()}" for p, (_, n) in self._outsiders.items()]
+        return (f"dct-sim run: ignored {self.foreign} run statuses from outside this run: "
+                + ", ".join(names[:4]) + (", ..." if len(names) > 4 else ""))
 
     def spin(self, timeout_s: float) -> None:
         self.executor.spin_once(timeout_sec=timeout_s)
@@ -285,7 +340,76 @@ def _argv(name: str, env: dict, params: list[str]) -> list[str]:
     return argv
 
 
-def _progress(watcher: StatusWatcher, n_max: int, h: float) -> str | None:
+LOCKED = PHASES.index("locked")
+
+
+class RunEnd:
+    """Where the run ends, as far as the statuses tell (``cosim.RunClock``): at ``end_time_s``,
+    or ``end_after_lockup_s`` after lockup, whichever comes first. The lockup is bounded from
+    above by the first status in phase ``locked``, so the end taken here is never before the
+    real one: a running percent never overshoots; only the run's last line says 100 %."""
+
+    def __init__(self, end_time_s: float, end_after_lockup_s: float):
+        self.end_time_s, self.after_lockup_s = end_time_s, end_after_lockup_s
+        self.locked_by_s: float | None = None
+
+    def note(self, sim_time_s: float, phase: int) -> None:
+        if phase == LOCKED and self.locked_by_s is None and math.isfinite(sim_time_s):
+            self.locked_by_s = sim_time_s
+
+    def end_s(self) -> float:
+        if self.locked_by_s is None:
+            return self.end_time_s
+        return min(self.end_time_s, self.locked_by_s + self.after_lockup_s)
+
+    def percent(self, sim_time_s: float, done: bool = False) -> float:
+        """100 for the done run; else below 100 (99.9 at most, as printed)."""
+        if done:
+            return 100.0
+        return max(0.0, min(sim_time_s / max(self.end_s(), 1e-12) * 100.0, 99.9))
+
+
+class ProgressPrinter:
+    """Progress lines on ``stream``: on a terminal one line updated in place (carriage
+    return); in a log a line per change, never the same line twice."""
+
+    def __init__(self, stream=None):
+        self.stream = stream or sys.stderr
+        try:
+            self.tty = self.stream.isatty()
+        except (AttributeError, ValueError):
+            self.tty = False
+        self.shown: str | None = None
+        self.open = False                  # a terminal line not yet ended
+
+    def show(self, line: str) -> None:
+        if line == self.shown:
+            return
+        self.shown = line
+        if self.tty:
+            self.stream.write("\r" + line + "\x1b[K")
+            self.open = True
+        else:
+            self.stream.write(line + "\n")
+        self.stream.flush()
+
+    def finish(self, line: str | None = None) -> None:
+        """The last line (if any), and the terminal line ended."""
+        if line is not None:
+            self.show(line)
+        if self.open:
+            self.stream.write("\n")
+            self.stream.flush()
+            self.open = False
+
+    def say(self, text: str) -> None:
+        """Another message (a warning): on its own line, the progress line goes on below it."""
+        self.finish()
+        self.shown = None
+        print(text, file=self.stream, flush=True)
+
+
+def _progress(watcher: StatusWatcher, end: RunEnd) -> str | None:
     m = watcher.last
     if m is None:
         return None
@@ -294,12 +418,12 @@ def _progress(watcher: StatusWatcher, n_max: int, h: float) -> str | None:
     rate = ""
     if watcher.first_running is not None:
         t0, k0 = watcher.first_running
-        dt = (watcher.end_wall or time.monotonic()) - t0
+        dt = (watcher.end_wall or watcher.last_at) - t0
         if dt > 0 and m.step > k0:
             rate = f"{(m.step - k0) / dt:7.0f} steps/s"
     phase = PHASES[m.phase] if m.phase < len(PHASES) else str(m.phase)
     extra = f"  late periods {m.late_periods}" if m.late_periods else ""
-    return (f"  t = {m.sim_time_s * 1e3:7.1f} ms  ({min(m.step / max(n_max, 1), 1) * 100:5.1f} %)"
+    return (f"  t = {m.sim_time_s * 1e3:7.1f} ms  ({end.percent(m.sim_time_s):5.1f} %)"
             f"  {rate}  phase {phase}{extra}")
 
 
@@ -449,11 +573,12 @@ def run(args) -> int:
             start(name)
         timeline.mark("node processes started")
         node_fork.mark_dds_used()                  # a restart after this is an executable
-        watcher = StatusWatcher()
+        end = RunEnd(sc.end_time_s, sc.end_after_lockup_s)
+        watcher = StatusWatcher(nodes.children["sim_clock"].pid, end)
         timeline.mark("status watcher (rclpy import and init)")
-        from dct_sim.cosim import RunClock
-        n_max = RunClock(config, h).n_max
+        printer = ProgressPrinter()
         last_line = 0.0
+        said_at: list[float] = []            # when sim_clock's log had its last word
         failure = None
         died_at = None
         waited_tcu = False
@@ -473,6 +598,11 @@ def run(args) -> int:
                 restarted.update(crashed)
                 continue
             if "sim_clock" in codes:
+                break
+            for warning in watcher.foreign_news(time.monotonic()):
+                printer.say(warning)
+            failure = _master_stuck(nodes, said_at)
+            if failure is not None:
                 break
             if not released and watcher.final is not None and \
                     watcher.final.state == watcher.RS.STATE_DONE and \
@@ -500,19 +630,18 @@ def run(args) -> int:
                     watcher.last.state == watcher.RS.STATE_WAITING and \
                     "tcu" not in watcher.last.participants and now - t_start > 3.0:
                 waited_tcu = True
-                print("dct-sim run: waiting for your TCU to join as \"tcu\" "
-                      f"(docs/TCU_CONTRACT.md; up to {args.join_timeout:g} s) on "
-                      f"ROS_DOMAIN_ID={env['ROS_DOMAIN_ID'] if 'ROS_DOMAIN_ID' in env else 0}",
-                      file=sys.stderr, flush=True)
+                printer.say("dct-sim run: waiting for your TCU to join as \"tcu\" "
+                            f"(docs/TCU_CONTRACT.md; up to {args.join_timeout:g} s) on "
+                            f"ROS_DOMAIN_ID={env.get('ROS_DOMAIN_ID', 0)}")
             if watcher.last is not None:
                 timeline.once("node start-up, until sim_clock's first status")
             if watcher.first_running is not None:
                 timeline.once("discovery: every participant joined")
             if not args.quiet and now - last_line >= 0.5:
                 last_line = now
-                line = _progress(watcher, n_max, h)
+                line = _progress(watcher, end)
                 if line:
-                    print(line, file=sys.stderr, flush=True)
+                    printer.show(line)
         if watcher.first_running is not None:
             timeline.once("discovery: every participant joined")
         timeline.mark("run (lockstep), until sim_clock ended")
@@ -523,18 +652,25 @@ def run(args) -> int:
         clock_code = nodes.poll().get("sim_clock")
         deadline = time.monotonic() + (10.0 if clock_code == 0 else
                                        0.0 if clock_code is not None and clock_code < 0 else 3.0)
+        stuck_recorder = None
         while "recorder" not in nodes.poll() and time.monotonic() < deadline:
             watcher.spin(0.02)
+            stuck_recorder = _stopped("recorder", nodes)
+            if stuck_recorder is not None:           # it will never close the bag itself
+                failure = failure or f"recorder ({stuck_recorder} while closing the bag)"
+                break
         deadline = time.monotonic() + (0.0 if clock_code is not None and clock_code < 0 else
                                        0.5)         # sim_clock's last status may be in flight
         while watcher.final is None and time.monotonic() < deadline:
             watcher.spin(0.02)
-        if not args.quiet:                           # the last line: a short run has no other
-            line = nodes.final_progress(h)
-            if line:
-                print(line, file=sys.stderr, flush=True)
+        # the last line: a short run has no other
+        printer.finish(None if args.quiet else nodes.final_progress(h, end))
+        if watcher.foreign_summary():
+            printer.say(watcher.foreign_summary())
         codes = nodes.poll()
         nodes.stop()
+        if stuck_recorder is not None:               # killed now: what did it leave?
+            codes["recorder"] = nodes.children["recorder"].returncode
         timeline.mark("bag closed, nodes stopped")
         wall = nodes.run_wall_s()
         if wall is None:                             # its own figure, else what we saw
@@ -605,7 +741,36 @@ def _restart_crashed(nodes, crashed: list[str], start, watcher) -> str | None:
                           for n in crashed) + ", just as the run started")
     for name in [n for n in crashed if n != "sim_clock"] + ["sim_clock"]:
         start(name)
+    watcher.master_pid = nodes.children["sim_clock"].pid   # its statuses only
     watcher.heard = time.monotonic()             # the new master's silence counts from now
+    return None
+
+
+MASTER_EXIT_S = 10.0            # sim_clock said its last word: it exits within this
+
+
+def _stopped(name: str, nodes) -> str | None:
+    """"process P stopped (SIGSTOP, ...)" if node ``name``'s process is stopped, else None."""
+    from dct_sim.nodes.sim_clock import process_state
+    child = nodes.children.get(name)
+    if child is None or child.returncode is not None:
+        return None
+    why = process_state(child.pid)
+    return f"process {child.pid} {why}" if why is not None and why != "exited" else None
+
+
+def _master_stuck(nodes, said_at: list[float]) -> str | None:
+    """The failure if sim_clock's process is stopped (at once), or it said its last word
+    (its log) but has not exited ``MASTER_EXIT_S`` later; else None."""
+    stopped = _stopped("sim_clock", nodes)
+    ended = bool(nodes.final_reason())
+    if stopped is not None:
+        return f"sim_clock ({stopped}" + (" after its last word" if ended else "") + ")"
+    if ended and not said_at:
+        said_at.append(time.monotonic())
+    if said_at and time.monotonic() - said_at[0] > MASTER_EXIT_S:
+        return (f"sim_clock (said its last word, then did not exit for {MASTER_EXIT_S:g} s: "
+                "it hangs)")
     return None
 
 
@@ -668,9 +833,11 @@ def _remove_bag(out: Path) -> None:
     out.rmdir()
 
 
-def _bag_state(out: Path, recorder_code: int | None, nodes) -> str:
+def _bag_state(out: Path, recorder_code: int | None, nodes, failure: str | None = None) -> str:
     """What the bag holds, for the failure line (and in its metadata.yaml): finalized with the
-    run cut short, or -- the recorder died -- cut short with what can be recovered."""
+    run cut short, or -- the recorder died -- cut short with what can be recovered. A finalized
+    bag whose metadata does not yet say the run was cut short (the recorder had all of it but
+    the master's last word) is marked so, with ``failure`` as the reason."""
     from dct_sim.bags.salvage import describe, inspect_cut_short, mark_cut_short
     if not out.exists():
         return f"bag {out} (not written)"
@@ -681,11 +848,38 @@ def _bag_state(out: Path, recorder_code: int | None, nodes) -> str:
             else f"recorder exited with {recorder_code}")
         if "error:" in said:          # it said why itself (e.g. no space left on device)
             return f"bag {out} ({said.split('error: ', 1)[1]})"
+        if failure and failure.startswith("recorder"):
+            why = f"{failure}; killed"
         return f"bag {out} ({describe(mark_cut_short(out, why))}; {why})"
-    found = inspect_cut_short(out)
+    if failure is not None and not _says_cut_short(out) and _bag_complete(out):
+        return f"bag {out} (finalized and complete: the run had ended, DONE recorded)"
+    found = inspect_cut_short(out) if failure is None or _says_cut_short(out) else \
+        mark_cut_short(out, f"run failed: {failure}", finalized=True)
     step = "no complete step" if found.last_complete_step is None else \
         f"complete up to step {found.last_complete_step}"
     return f"bag {out} (finalized, the run cut short: {step})"
+
+
+def _bag_complete(out: Path) -> bool:
+    """The bag holds a whole run, its master's DONE included (``dct-sim summary``'s test)."""
+    from dct_sim.bags.summary import SummaryError, bag_summary
+    try:
+        return bag_summary(out).complete
+    except SummaryError:
+        return False
+
+
+def _says_cut_short(out: Path) -> bool:
+    """The bag's metadata says why the run was cut short (a SIGINT from us to the recorder is
+    no reason: that is our stopping it, after the failure)."""
+    from dct_sim.bags.metadata import BagMetadata
+    try:
+        custom = BagMetadata.load(out).custom_data or {}
+    except Exception:   # noqa: BLE001 - no usable metadata: mark it
+        return False
+    notes = [str(custom.get(k, "")) for k in ("run", "recording")]
+    return any(n.startswith("cut short") and not n.startswith("cut short (recorder stopped (SIG")
+               for n in notes)
 
 
 def _report(args, nodes, codes, status, out, engine, h, wall, summary_path, log_dir,
@@ -693,7 +887,7 @@ def _report(args, nodes, codes, status, out, engine, h, wall, summary_path, log_
     from dct_sim.reference import format_summary
     failed = {n: c for n, c in codes.items() if c != 0}
     if failure is not None:
-        bag = _bag_state(out, failed.get("recorder"), nodes)
+        bag = _bag_state(out, failed.get("recorder"), nodes, failure)
         print(f"dct-sim run: failed: {failure}; {bag}; node logs in {log_dir}", file=sys.stderr)
         return 1
     if failed or codes.get("sim_clock") is None:

@@ -84,6 +84,36 @@ def guid_prefix(info) -> bytes:
         return b""
 
 
+FASTDDS_VENDOR = b"\x01\x0f"     # eProsima: the first two bytes of a Fast DDS GUID prefix
+
+
+def prefix_pid(prefix: bytes) -> int | None:
+    """The process id (its low 16 bits) a Fast DDS GUID prefix carries -- bytes 0-1 vendor,
+    2-3 host, 4-5 the pid, little-endian -- or None for another vendor's prefix. What ties a
+    message to a process we started (``dct-sim run`` and its sim_clock); a hostile participant
+    can forge it (docs/RELIABILITY.md)."""
+    if len(prefix) < 6 or prefix[:2] != FASTDDS_VENDOR:
+        return None
+    return int.from_bytes(prefix[4:6], "little")
+
+
+def from_process(prefix: bytes, pid: int) -> bool:
+    """Was a message with this GUID prefix published by process ``pid``?"""
+    return prefix_pid(prefix) == pid & 0xFFFF
+
+
+def publisher_name(node, topic: str, prefix: bytes) -> str | None:
+    """The node behind a GUID prefix on ``topic`` from the ROS graph ("node /ns/name"), or None
+    when the graph does not show it (yet)."""
+    try:
+        for ep in node.get_publishers_info_by_topic(topic):
+            if bytes(ep.endpoint_gid[:12]) == prefix and "_UNKNOWN_" not in ep.node_name:
+                return f"node {ep.node_namespace.rstrip('/')}/{ep.node_name}"
+    except Exception:   # noqa: BLE001 - the graph is a courtesy here
+        pass
+    return None
+
+
 def roster_id(prefix: bytes, token: str) -> str:
     return f"{prefix.hex()}/{token}"
 

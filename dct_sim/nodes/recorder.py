@@ -153,6 +153,7 @@ class Recorder:
         self.final_acked_at: float | None = None
         self.final_run: int | None = None
         self.master = b""                         # GUID prefix of the run's sim_clock
+        self.status_from: set[bytes] = set()      # its statuses and the roster's (a FAILED)
         self.master_heard = 0.0                   # when it last published (a status, a tick)
         self.done = False           # finished (after_final=exit): main loop ends
         self.waiting = True
@@ -287,6 +288,10 @@ class Recorder:
         if topic == T.RUN_STATUS:
             if guid == self.master:
                 self.master_heard = time.monotonic()
+            if prefix is not None and self.lockstep and prefix.run_id == self.run_id and \
+                    guid not in self.status_from:
+                self._quarantine(topic, stamp, data, info, guid)   # never ends our run
+                return
             self._on_status(data)
         if prefix is not None and self.lockstep and prefix.run_id == self.run_id and \
                 topic in self.producers and guid != self.producers[topic]:
@@ -382,6 +387,7 @@ class Recorder:
                 self.log.info(f"run {tick.run_id} goes to {self.writer.path}")
         self.run_id, self.h = tick.run_id, tick.macro_step_s
         self.master, self.master_heard = guid, time.monotonic()
+        self.status_from = {guid} | {p for p, _ in ids.values()}
         tcu_lockstep = "tcu" in tick.roster
         self.run_expected = frozenset(t for t in self.P.inputs_of("recorder", tcu_lockstep)
                                       if t in self.expected)
