@@ -833,11 +833,13 @@ def _remove_bag(out: Path) -> None:
     out.rmdir()
 
 
-def _bag_state(out: Path, recorder_code: int | None, nodes, failure: str | None = None) -> str:
+def _bag_state(out: Path, recorder_code: int | None, nodes, failure: str | None = None,
+               done_seen: bool = False) -> str:
     """What the bag holds, for the failure line (and in its metadata.yaml): finalized with the
     run cut short, or -- the recorder died -- cut short with what can be recovered. A finalized
     bag whose metadata does not yet say the run was cut short (the recorder had all of it but
-    the master's last word) is marked so, with ``failure`` as the reason."""
+    the master's last word) is marked so, with ``failure`` as the reason -- unless its master's
+    DONE reached us (``done_seen``) and the bag holds the whole run with it."""
     from dct_sim.bags.salvage import describe, inspect_cut_short, mark_cut_short
     if not out.exists():
         return f"bag {out} (not written)"
@@ -851,7 +853,7 @@ def _bag_state(out: Path, recorder_code: int | None, nodes, failure: str | None 
         if failure and failure.startswith("recorder"):
             why = f"{failure}; killed"
         return f"bag {out} ({describe(mark_cut_short(out, why))}; {why})"
-    if failure is not None and not _says_cut_short(out) and _bag_complete(out):
+    if failure is not None and done_seen and not _says_cut_short(out) and _bag_complete(out):
         return f"bag {out} (finalized and complete: the run had ended, DONE recorded)"
     found = inspect_cut_short(out) if failure is None or _says_cut_short(out) else \
         mark_cut_short(out, f"run failed: {failure}", finalized=True)
@@ -887,7 +889,9 @@ def _report(args, nodes, codes, status, out, engine, h, wall, summary_path, log_
     from dct_sim.reference import format_summary
     failed = {n: c for n, c in codes.items() if c != 0}
     if failure is not None:
-        bag = _bag_state(out, failed.get("recorder"), nodes, failure)
+        from dct_sim.bags.summary import STATE_DONE
+        bag = _bag_state(out, failed.get("recorder"), nodes, failure,
+                         status is not None and status.state == STATE_DONE)
         print(f"dct-sim run: failed: {failure}; {bag}; node logs in {log_dir}", file=sys.stderr)
         return 1
     if failed or codes.get("sim_clock") is None:

@@ -182,6 +182,7 @@ def test_a_master_stopped_at_lockup_is_named_and_the_bag_says_so(procs, tmp_path
             os.kill(clock[0], signal.SIGCONT)
     took = time.monotonic() - t0
     err = run.stderr()
+    print(f"dct-sim run ended {took:.2f} s after sim_clock was stopped")
     assert code == 1, run.describe()
     assert took < 10, (took, err)
     failed = [x for x in err.splitlines() if x.startswith("dct-sim run: failed")]

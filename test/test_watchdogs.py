@@ -45,7 +45,8 @@ def test_a_stopped_master_is_named(procs, tmp_path):
     took = time.monotonic() - t0
     assert code == 1, run.describe()
     line = [x for x in run.stderr().splitlines() if x.startswith("dct-sim run: failed")]
-    assert len(line) == 1 and "sim_clock" in line[0] and "hangs or was stopped" in line[0], line
+    # its process state says so at once (a hung one: no status for 5 s, "hangs or was stopped")
+    assert len(line) == 1 and f"sim_clock (process {clock[0]} stopped (SIGSTOP" in line[0], line
     assert took < 10, took
     assert wait_until(lambda: not any(_alive(k) for k in kids), 5.0), \
         {k: c for k, c in kids.items() if _alive(k)}
