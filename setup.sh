@@ -10,11 +10,15 @@
 #   7 data files      share/ament_index marker, share/dct_sim/{package.xml,config/*.yaml} and the
 #                     lib/dct_sim/<node> wrappers that `ros2 run` looks for (pip's editable
 #                     install does not install setup.py's data_files, so this step does)
-#   8 check           .venv/bin/dct-sim doctor
+#   8 browser         Debian's chromium for the test that opens `dct-sim report`'s page in a
+#                     headless browser: apt-get install when it is missing and we are root;
+#                     optional (skipped with a note otherwise, or with --no-browser)
+#   9 check           .venv/bin/dct-sim doctor
 #
 # Idempotent: steps 4-6 run only when their inputs changed (hashes in .venv/.dct_setup/), step 7
 # touches only files that differ. A second run changes nothing in .venv/.
-# Options: --force (redo steps 4-7), --quiet (only errors). Logs: build/setup-logs/.
+# Options: --force (redo steps 4-7), --quiet (only errors), --no-browser (skip step 8).
+# Logs: build/setup-logs/.
 set -euo pipefail
 
 ROOT=$(CDPATH= cd -- "$(dirname -- "${BASH_SOURCE[0]}")" && pwd)
@@ -26,10 +30,12 @@ LOGS="$ROOT/build/setup-logs"
 IFACE_BUILD="$ROOT/build/dct_interfaces"
 FORCE=0
 QUIET=0
+BROWSER=1
 for arg in "$@"; do
     case "$arg" in
         --force) FORCE=1 ;;
         --quiet) QUIET=1 ;;
+        --no-browser) BROWSER=0 ;;
         -h|--help) sed -n '2,20p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
         *) echo "setup.sh: unknown option '$arg' (try --help)" >&2; exit 2 ;;
     esac
@@ -39,7 +45,7 @@ done
 unset PYTHONPATH PYTHONHOME _ROS_WHEELS_BOOTSTRAP_COMPLETE
 export PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_INPUT=1
 
-NSTEPS=8
+NSTEPS=9
 STEP=0
 STEP_NAME=""
 STEP_T0=0
@@ -255,6 +261,29 @@ if [ "$DATA_CHANGED" = 0 ]; then
     done_step "$DATA_TOTAL files up to date"
 else
     done_step "$DATA_CHANGED of $DATA_TOTAL files installed or updated"
+fi
+
+# ---------------------------------------------------------------------------------------------
+# Optional: nothing of dct_sim needs it; test/test_report.py's browser test does, and fails
+# saying how to install it when it is missing.
+begin browser
+if [ "$BROWSER" = 0 ]; then
+    done_step "skipped (--no-browser)"
+elif command -v chromium >/dev/null 2>&1; then
+    done_step "$(chromium --version 2>/dev/null | head -n 1 || echo chromium) present"
+elif [ "$(id -u)" != 0 ] || ! command -v apt-get >/dev/null 2>&1; then
+    done_step "chromium missing, not installed (needs root and apt-get: apt-get install chromium); the browser test of dct-sim report will fail"
+else
+    mkdir -p "$LOGS"
+    # the package lists first when apt does not know chromium yet (a fresh machine has none);
+    # a failure is a note, not the end of the set-up: only that one test needs the browser
+    APT_LOG="$LOGS/chromium.log"
+    if { apt-cache show chromium >/dev/null 2>&1 || apt-get update; } >"$APT_LOG" 2>&1 \
+        && DEBIAN_FRONTEND=noninteractive apt-get install -y chromium >>"$APT_LOG" 2>&1; then
+        done_step "$(chromium --version 2>/dev/null | head -n 1) installed with apt-get"
+    else
+        done_step "apt-get install chromium failed (see $APT_LOG); the browser test of dct-sim report will fail"
+    fi
 fi
 
 # ---------------------------------------------------------------------------------------------

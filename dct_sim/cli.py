@@ -20,6 +20,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "plot": ("dct_sim.analysis.plots", "the paper's figures (Figs. 6-14) from a bag as PNGs, optionally two runs overlaid"),
     "replay": ("dct_sim.nodes.replay", "publish a recorded bag on its topics with /clock from the recorded stamps"),
     "eigen": ("dct_sim.analysis.eigen", "damped natural frequencies and damping ratios vs the paper's Table 2"),
+    "report": ("dct_sim.analysis.report", "one self-contained HTML page of a bag: summary, timeline, "
+                                          "Figs. 6-14, spectra, completeness, parameters, reference"),
     "summary": ("dct_sim.summary", "the engagement summary of a recorded bag (as dct-sim run prints it)"),
     "sweep": ("dct_sim.sweep", "a parameter study on the monolithic reference: CSV, Parquet, plots; local or Dask"),
 }

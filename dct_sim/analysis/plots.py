@@ -236,25 +236,25 @@ def _fig_spectra(plt, runs, results, out: Path, fmax: float | None, name: str,
     return path
 
 
-def make_figures(bags: list[str], out_dir: str | os.PathLike, config: str | None = None,
-                 allow_partial: bool = False) -> list[Path]:
+def load_runs(bags: list[str], config: str | None = None, allow_partial: bool = False):
+    """(plant series, fft.analyse result with spectra) of each bag, every bag verified and read."""
     from dct_sim.analysis import fft
     from dct_sim.analysis import vibration as vib
 
-    out = Path(out_dir)
-    runs = []
-    results = []
-    for b in bags:                      # every bag verified and read before anything is written
+    runs, results = [], []
+    for b in bags:
         try:
             runs.append(vib.load_plant_series(b, allow_partial=allow_partial))
         except vib.AnalysisError as err:
             raise UserError(str(err)) from None
         results.append(fft.analyse(b, ["sync", "indexing"], config=config, with_spectra=True,
                                    allow_partial=allow_partial))
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise UserError(f"cannot create {out}: {err.strerror}") from None
+    return runs, results
+
+
+def draw_figures(runs, results, out: Path, config: str | None = None) -> list[Path]:
+    """The figure set (module doc) of runs already read (:func:`load_runs`) into ``out``."""
+    from dct_sim.analysis import fft
     modes, _ = fft.eigen_modes(config, locked=False)
     plt = _mpl()
     return [
@@ -265,6 +265,17 @@ def make_figures(bags: list[str], out_dir: str | os.PathLike, config: str | None
         _fig_spectra(plt, runs, results, out, None, "fig13_spectra.png", modes),
         _fig_spectra(plt, runs, results, out, 500.0, "fig14_spectra_below_500hz.png", modes),
     ]
+
+
+def make_figures(bags: list[str], out_dir: str | os.PathLike, config: str | None = None,
+                 allow_partial: bool = False) -> list[Path]:
+    runs, results = load_runs(bags, config, allow_partial)   # everything read before writing
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise UserError(f"cannot create {out}: {err.strerror}") from None
+    return draw_figures(runs, results, out, config)
 
 
 def add_arguments(parser) -> None:
