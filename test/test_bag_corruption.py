@@ -125,6 +125,7 @@ def _run_all(argvs: dict[str, list[str]], timeout: float = 60.0) -> dict:
 def _commands(bag: Path, tmp: Path) -> dict[str, list[str]]:
     return {"fft": ["fft", str(bag), "--json"],
             "plot": ["plot", str(bag), "--out", str(tmp / "figs")],
+            "report": ["report", str(bag), "--out", str(tmp / "figs" / "report.html")],
             "replay": ["replay", str(bag), "--rate", "0"]}
 
 
@@ -160,9 +161,10 @@ def test_every_analysis_command_refuses_a_damaged_bag_in_one_line(damaged, tmp_p
 
 
 def test_the_pristine_bag_passes_every_command(real_bag, tmp_path):
-    """No false alarm on a real bag (plot reads it as fft does; its figures: test_plots.py)."""
+    """No false alarm on a real bag (plot and report read it as fft does; their output:
+    test_plots.py, test_report.py)."""
     commands = _commands(real_bag, tmp_path)
-    del commands["plot"]
+    del commands["plot"], commands["report"]
     for cmd, proc in _run_all(commands).items():
         assert proc.returncode == 0, (cmd, proc.stderr)
         assert "warning" not in proc.stderr and "Traceback" not in proc.stderr

@@ -96,7 +96,7 @@ def report(bag, tmp_path_factory):
     assert no_traceback([p.stdout, p.stderr])
     assert p.stdout.strip() == str(out)
     # progress lines on stderr for the slow parts
-    assert "dct-sim report: verifying" in p.stderr and "monolithic reference" in p.stderr
+    assert f"dct-sim report: {bag}: verified" in p.stderr and "monolithic reference" in p.stderr
     return out
 
 
@@ -163,6 +163,28 @@ def test_report_says_the_run_equals_the_reference(report):
     assert "scenario.throttle" in text and "exchange step [s]" in text
 
 
+def test_another_configuration_shows_the_differences(bag, tmp_path):
+    """--config of another throttle: the page warns that the bag was not recorded with it,
+    and the comparison lists the events and fields that differ (not bit for bit)."""
+    config = tmp_path / "config"
+    shutil.copytree(REPO / "config", config)
+    scenario = config / "scenario_paper.yaml"
+    text = scenario.read_text()
+    assert "  throttle: 0.5 " in text
+    scenario.write_text(text.replace("  throttle: 0.5 ", "  throttle: 0.8 "))
+    out = tmp_path / "other.html"
+    p = run_cli([DCT_SIM, "report", str(bag), "--out", str(out), "--config", str(scenario)],
+                timeout=300)
+    assert p.returncode == 0, p.stderr
+    page = parse(out.read_text(encoding="utf-8"))
+    text = "".join(page.text)
+    assert "the bag's throttle 0.5 is not scenario.throttle 0.8" in text
+    assert "The bag differs from the reference" in text and "Bit for bit" not in text
+    assert "Summary equal (wall time and TCU aside): no" in text
+    assert "Fields that differ" in text and "engine_torque_nm" in text
+    assert page.cells == leaves(json.loads(page.scripts["dct-summary"]))   # still the bag's
+
+
 def test_help_and_bad_bags(bag, tmp_path):
     p = run_cli([DCT_SIM, "report", "--help"], timeout=60)
     assert p.returncode == 0 and "--out" in p.stdout and "--config" in p.stdout
@@ -179,8 +201,7 @@ def test_help_and_bad_bags(bag, tmp_path):
     for path in (tmp_path / "missing", corrupt, not_a_bag):
         out = tmp_path / f"{path.name}.html"
         p = run_cli([DCT_SIM, "report", str(path), "--out", str(out)], timeout=120)
-        err = [line for line in p.stderr.splitlines()
-               if line.strip() and not line.startswith("dct-sim report: verifying")]
+        err = [line for line in p.stderr.splitlines() if line.strip()]
         assert p.returncode != 0 and len(err) == 1, (path, p.stderr)
         assert err[0].startswith("dct-sim report: error: ") and str(path) in err[0], err
         assert no_traceback([p.stdout, p.stderr]) and not out.exists()

@@ -256,8 +256,8 @@ def collect(bag: str, config: str | None, allow_partial: bool) -> Report:
     from dct_sim.bags.series import SeriesError, series_from_bag
     from dct_sim.config import load_config
 
-    progress(f"verifying {bag}")
-    check = verified_bag(bag, allow_partial)
+    check = verified_bag(bag, allow_partial)    # a refused bag: its one line, nothing before
+    progress(f"{bag}: verified; reading the run")
     result = read_summary(bag)
     summary = result.summary
     try:
