@@ -177,9 +177,14 @@ def parameters_section(r: Report) -> str:
 
 def reference_section(r: Report) -> str:
     c = r.comparison
-    verdict = ('<p class="ok">Bit for bit: every field of every step equals the reference\'s.'
-               '</p>' if c["bit_for_bit"] else '<p class="bad">The bag differs from the '
-               "reference (below).</p>")
+    if c["bit_for_bit"]:
+        verdict = ('<p class="ok">Bit for bit: every field of every step equals the '
+                   "reference's.</p>")
+    elif not c["differing_fields"]:
+        verdict = (f'<p class="warn">Bit for bit over the {c["steps_compared"]} steps the bag '
+                   f'holds, but the reference has {c["steps_reference"]} steps.</p>')
+    else:
+        verdict = '<p class="bad">The bag differs from the reference (below).</p>'
     events = [[f"<code>{esc(e['event'])}</code>", ms(e["bag_s"]), ms(e["reference_s"]),
                "-" if e["diff_s"] is None else f"{e['diff_s'] * 1e3:+.6f} ms"]
               for e in c["events"]]
