@@ -35,6 +35,7 @@ NODES: dict[str, str] = {
     "sim_clock": "dct_sim.nodes.sim_clock:main",
     "recorder": "dct_sim.nodes.recorder:main",
     "replay": "dct_sim.nodes.replay:main",
+    "container": "dct_sim.nodes.container:main",
 }
 
 HERE = os.path.dirname(os.path.abspath(__file__))

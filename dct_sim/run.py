@@ -38,6 +38,7 @@ from dct_sim.cli import UserError  # noqa: E402
 
 PARTICIPANTS = ("engine", "actuator", "plant", "tcu", "recorder")
 STOP_GRACE_S = 2.0
+COMPOSED_STOP_GRACE_S = 8.0     # --compose: the container stops sim_clock, then lets the recorder close
 FIFO_NODES = ("engine", "actuator", "plant", "tcu", "sim_clock")
 MASTER_SILENCE_S = 5.0          # sim_clock publishes its status every 0.5 s
 CRASH_SIGNALS = (signal.SIGSEGV, signal.SIGBUS, signal.SIGABRT, signal.SIGILL)
@@ -89,6 +90,11 @@ def add_arguments(parser) -> None:
                              "node from this process, running the main() of its executable "
                              "(~1.5 s faster on 2 cores; experimental: a forked node has hung or "
                              "crashed while starting in about 1 of 50 runs, docs/NODES.md)")
+    parser.add_argument("--compose", action="store_true",
+                        help="run every node as its own rclpy Node in ONE process (the "
+                             "`container` executable, like a ROS 2 component container): "
+                             "no process start-up per node, messages delivered inside the "
+                             "process; the bag equals the separate-process run's")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     parser.add_argument("--verbose", action="store_true",
                         help="print where the seconds of the command went (start-up, discovery, "
@@ -120,6 +126,19 @@ class NodeSet:
         self.preexec = preexec or {}          # node name -> function run in the child
         self.children: dict[str, subprocess.Popen] = {}
         self.logs: dict[str, Path] = {}
+        self.host: dict[str, str] = {}        # --compose: node -> the child that runs it
+
+    def start_container(self, members: list[str], argv: list[str]) -> None:
+        """--compose: one child, under sim_clock's name, runs every node of ``members``."""
+        self.start("sim_clock", argv)
+        for n in members:
+            if n != "sim_clock":
+                self.host[n] = "sim_clock"
+                self.logs[n] = self.logs["sim_clock"]
+
+    def proc(self, name: str):
+        """The process that runs node ``name`` (its own, or its container)."""
+        return self.children[self.host.get(name, name)]
 
     def start(self, name: str, argv: list[str]) -> None:
         log = self.log_dir / f"{name}.log"
@@ -143,11 +162,17 @@ class NodeSet:
             raise _Interrupted(signum)
 
     def poll(self) -> dict[str, int]:
-        return {n: p.returncode for n, p in self.children.items() if p.poll() is not None}
+        codes = {n: p.returncode for n, p in self.children.items() if p.poll() is not None}
+        codes.update({n: codes[h] for n, h in self.host.items() if h in codes})
+        return codes
 
     def stop(self, names=None, grace_s: float = STOP_GRACE_S) -> None:
-        """SIGINT to each group, SIGKILL to whatever is left after ``grace_s``."""
-        names = list(self.children) if names is None else list(names)
+        """SIGINT to each group, SIGKILL to whatever is left after ``grace_s`` (a container:
+        COMPOSED_STOP_GRACE_S at least, for its recorder to close the bag)."""
+        names = list(self.children) if names is None else \
+            list(dict.fromkeys(self.host.get(n, n) for n in names))
+        if self.host:
+            grace_s = max(grace_s, COMPOSED_STOP_GRACE_S)
         for n in names:
             self._signal(n, signal.SIGINT)
         deadline = time.monotonic() + grace_s
@@ -165,9 +190,11 @@ class NodeSet:
                 pass
 
     def signal(self, names, sig: int) -> None:
-        """``sig`` to the groups of ``names`` that still run (no waiting)."""
+        """``sig`` to the groups of ``names`` that still run (no waiting); nodes in a container
+        are left to it (it ends them when its run is over)."""
         for n in names:
-            self._signal(n, sig)
+            if n not in self.host:
+                self._signal(n, sig)
 
     def _signal(self, name: str, sig: int, even_if_done: bool = False) -> None:
         p = self.children[name]
@@ -330,6 +357,24 @@ class StatusWatcher:
         finally:
             if self.context.ok():
                 rclpy.shutdown(context=self.context)
+
+
+def _container_argv(plan: dict, env: dict, log_dir: Path) -> list[str]:
+    """--compose: the container executable, the nodes of ``plan`` and a parameters file with a
+    section per node (``-p`` would reach every node of the process)."""
+    import yaml
+    from dct_sim.rosenv import node_executable
+    sections = {}
+    for name, params in plan.items():
+        values = {}
+        for p in params:
+            key, _, value = p.partition(":=")
+            values[key] = yaml.safe_load(value) if value else ""
+        sections[name] = {"ros__parameters": values}
+    path = log_dir / "container_params.yaml"
+    path.write_text(yaml.safe_dump(sections, sort_keys=False))
+    return [str(node_executable("container", env)), *plan, "--ros-args", "--params-file",
+            str(path)]
 
 
 def _argv(name: str, env: dict, params: list[str]) -> list[str]:
@@ -520,6 +565,8 @@ def run(args) -> int:
     for node in started:
         rosenv.node_executable(node, env)           # one line if something is not installed
 
+    if args.compose and args.node_start == "fork":
+        raise UserError("--compose runs every node in one process: --node-start does not apply")
     cfg = [f"config_file:={config_path or ''}"] if config_path else []
     step = [f"scenario.exchange_step_s:={h!r}"]
     plan = {
@@ -565,12 +612,15 @@ def run(args) -> int:
 
         timeline.mark("domain choice")
         from dct_sim import node_fork
-        if args.node_start == "fork" and node_fork.fork_safe():
+        if args.node_start == "fork" and node_fork.fork_safe() and not args.compose:
             nodes.entries = {n: e for n, e in node_fork.entry_points().items() if n in plan}
             node_fork.preload()                      # then each node is a fork of this process
             timeline.mark("the nodes' imports, once (--node-start fork)")
-        for name in plan:
-            start(name)
+        if args.compose:
+            nodes.start_container(list(plan), _container_argv(plan, env, log_dir))
+        else:
+            for name in plan:
+                start(name)
         timeline.mark("node processes started")
         node_fork.mark_dds_used()                  # a restart after this is an executable
         end = RunEnd(sc.end_time_s, sc.end_after_lockup_s)
@@ -588,7 +638,7 @@ def run(args) -> int:
             codes = nodes.poll()
             crashed = [n for n, c in codes.items() if -c in CRASH_SIGNALS and n != "recorder"
                        and n not in restarted and n not in released]
-            if crashed and watcher.first_running is None and (
+            if crashed and not nodes.host and watcher.first_running is None and (
                     watcher.last is None or watcher.last.state == watcher.RS.STATE_WAITING):
                 # a crash in native code (the DDS library) while starting up, before any run:
                 # nothing is lost; start it again, once, and sim_clock with it (it watches pids)
@@ -670,7 +720,7 @@ def run(args) -> int:
         codes = nodes.poll()
         nodes.stop()
         if stuck_recorder is not None:               # killed now: what did it leave?
-            codes["recorder"] = nodes.children["recorder"].returncode
+            codes["recorder"] = nodes.proc("recorder").returncode
         timeline.mark("bag closed, nodes stopped")
         wall = nodes.run_wall_s()
         if wall is None:                             # its own figure, else what we saw
@@ -723,7 +773,7 @@ def _restart_crashed(nodes, crashed: list[str], start, watcher) -> str | None:
     and sim_clock after them with the new pids. None, or the failure if that was not possible
     (sim_clock had started a run meanwhile)."""
     for name in crashed:
-        code = nodes.children[name].returncode
+        code = nodes.proc(name).returncode
         log = nodes.logs[name]
         kept = log.with_suffix(".crash.log")
         try:
@@ -737,7 +787,7 @@ def _restart_crashed(nodes, crashed: list[str], start, watcher) -> str | None:
         nodes.stop(["sim_clock"], grace_s=2.0)
     watcher.spin(0.05)
     if watcher.first_running is not None or "recorder" in nodes.poll():
-        return (", ".join(f"{n} (killed by signal {-nodes.children[n].returncode})"
+        return (", ".join(f"{n} (killed by signal {-nodes.proc(n).returncode})"
                           for n in crashed) + ", just as the run started")
     for name in [n for n in crashed if n != "sim_clock"] + ["sim_clock"]:
         start(name)
@@ -752,7 +802,7 @@ MASTER_EXIT_S = 10.0            # sim_clock said its last word: it exits within 
 def _stopped(name: str, nodes) -> str | None:
     """"process P stopped (SIGSTOP, ...)" if node ``name``'s process is stopped, else None."""
     from dct_sim.nodes.sim_clock import process_state
-    child = nodes.children.get(name)
+    child = nodes.children.get(nodes.host.get(name, name))
     if child is None or child.returncode is not None:
         return None
     why = process_state(child.pid)

@@ -32,7 +32,9 @@ import math
 import os
 import signal
 import sys
+import threading
 import time
+import weakref
 from typing import Callable
 
 HOT_TIMEOUT_S = 0.02      # a hot wait that long with nothing: wait on everything once
@@ -67,6 +69,19 @@ def set_stamp(header, t_s: float) -> None:
 
 # --------------------------------------------------------------------------- spinning
 
+_SPINNERS: "weakref.WeakSet[Spinner]" = weakref.WeakSet()
+_STOP = threading.Event()
+
+
+def stop_spinning() -> None:
+    """Every Spinner of this process ends its loop at once (ExternalShutdownException, as at a
+    shutdown): how a container ends its nodes without shutting the context down under their
+    waits (a wait on a shut-down context crashes in rcl)."""
+    _STOP.set()
+    for spinner in list(_SPINNERS):
+        spinner.wake()
+
+
 class Spinner:
     """Single-threaded spin over one node's subscriptions and services (no executor).
 
@@ -91,6 +106,14 @@ class Spinner:
         self._also: list = []
         self._swept = 0.0
         self.refresh()
+        _SPINNERS.add(self)
+
+    def wake(self) -> None:
+        """End the current wait now (stop_spinning)."""
+        try:
+            self._gc.trigger()
+        except Exception:   # noqa: BLE001 - already destroyed
+            pass
 
     @staticmethod
     def _entry(s) -> tuple:
@@ -134,7 +157,13 @@ class Spinner:
             for h in self._srv_handles:
                 ws.add_service(h)
         ws.add_guard_condition(self._gc_handle)
+        if _STOP.is_set():
+            from rclpy.executors import ExternalShutdownException
+            raise ExternalShutdownException()
         ws.wait(int(timeout_s * 1e9) if timeout_s >= 0 else -1)
+        if _STOP.is_set():
+            from rclpy.executors import ExternalShutdownException
+            raise ExternalShutdownException()
         now = time.monotonic()
         sweep = not hot or now - self._swept >= CONTROL_SWEEP_S
         if sweep:
