@@ -13,9 +13,11 @@ A participant (``LockstepNode``):
 * takes its inputs raw (``take_message(..., raw=True)``) and reads the fixed fields in place;
   an input is rejected -- counted (``rejected``, in every heartbeat) and warned about, throttled --
   when its values are bad (non-finite, dof_count), its stamp is not t_k, or it is of another run or
-  a step that is neither current nor early; a re-sent copy is ignored silently;
+  a step too far ahead; a re-sent copy (of the current step or of one already done) is ignored
+  silently;
 * computes step k (``compute``) as soon as every input of k is held, publishes its outputs
-  (pre-serialized bytes) and keeps them for a RESEND; after the step ``PlantState.final`` marks as
+  (pre-serialized bytes) and keeps the last ``protocol.OUTPUT_HISTORY`` steps of them: a RESEND
+  (from step s) re-publishes those of steps >= s; after the step ``PlantState.final`` marks as
   the last one it sends ACK for it and the run is over;
 * numerical failure (``compute`` raising :class:`NumericalFailure`, or an ArithmeticError or
   ValueError from the physics): nothing of the step is published; a FAILED RunStatus with the
@@ -374,7 +376,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         self.foreign = 0                        # messages of outsiders dropped in this run
         self.foreign_last = ""
         self._foreign_log = None
-        self._outputs: list = []                # [publish, last bytes] per output
+        self._outputs: list = []                # [publish, kept (step, bytes), publisher, topic]
         self.spec = None                        # protocol.RunSpec of the current run
         self.run_id: int | None = None
         self.running = False
@@ -563,9 +565,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         if prefix == self._master:
             self._master_heard = time.monotonic()
         if cmd == P.RESEND and msg.run_id == self.run_id:
-            for publish, data, *_ in self._outputs:
-                if data is not None:
-                    publish(data)
+            self._resend(msg.step)
         elif cmd == P.STOP and msg.run_id == self.run_id and self.running:
             self._end_run()
 
@@ -574,7 +574,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         self.h, self.k, self.t_k, self.completed, self.rejected = spec.exchange_step_s, 0, 0.0, -1, 0
         self.foreign, self.foreign_last = 0, ""
         for out in self._outputs:
-            out[1] = None
+            out[1].clear()
         self._await_readers(spec)
         self.flow.reset(spec.run_id, self.inputs_for(spec))
         self.reset()
@@ -636,17 +636,27 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
 
     # -- outputs ---------------------------------------------------------------------------
     def add_output(self, msg_type, topic: str):
-        """A raw publisher; returns ``send(bytes)``, which publishes and keeps the bytes for a
-        RESEND."""
+        """A raw publisher; returns ``send(bytes, step=None)`` (step: the message's, default the
+        current ``k``), which publishes and keeps the bytes for a RESEND."""
+        from collections import deque
         pub = self.create_publisher(msg_type, topic, self._topics.qos_for(topic))
-        slot = [pub.handle.publish_raw, None, pub, topic]
+        kept = deque(maxlen=self.P.OUTPUT_HISTORY)       # (step, bytes), oldest first
+        slot = [pub.handle.publish_raw, kept, pub, topic]
         self._outputs.append(slot)
-        publish = slot[0]
+        publish, keep = slot[0], kept.append
 
-        def send(data: bytes) -> None:
-            slot[1] = data
+        def send(data: bytes, step: int | None = None) -> None:
+            keep((self.k if step is None else step, data))
             publish(data)
         return send
+
+    def _resend(self, from_step: int) -> None:
+        """RESEND: publish again every kept output of a step >= ``from_step`` (the oldest step
+        a roster member may lack, ``protocol.resend_from``), in order."""
+        for publish, kept, *_ in self._outputs:
+            for step, data in list(kept):
+                if step >= from_step:
+                    publish(data)
 
     # -- numerical failure -------------------------------------------------------------------
     def check_outputs(self, what: str, outputs, t_s: float, phase: int, inputs) -> None:
@@ -830,7 +840,9 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
 
 
 def _same_fields(a, b) -> bool:
-    return a[0] == b[0]
+    """Two inputs (fields, bytes) of one step are the same message: equal bytes (fields with a
+    NaN, as a command's supply pressure may be, never compare equal)."""
+    return a[1] == b[1]
 
 
 def run_main(cls, argv=None) -> None:

@@ -92,11 +92,20 @@ class PlantNode(LockstepNode):
         self._stepping_wall_s = 0.0
 
     def _on_ack(self, msg) -> None:
-        if msg.kind == self.P.PROGRESS and msg.participant == "recorder" and \
-                msg.run_id == self.run_id and self.running:
-            if msg.step > self.recorder_progress:
-                self.recorder_progress = msg.step
-                self._maybe_compute()
+        """The recorder's progress: from PROGRESS, and from every heartbeat of it (steps held
+        completely), so a PROGRESS lost on the way (published before this reader matched)
+        holds the plant up one heartbeat period, not for ever."""
+        if msg.participant != "recorder" or msg.run_id != self.run_id or not self.running:
+            return
+        if msg.kind == self.P.PROGRESS:
+            progress = msg.step
+        elif msg.kind == self.P.HEARTBEAT:
+            progress = msg.step - 1
+        else:
+            return
+        if progress > self.recorder_progress:
+            self.recorder_progress = progress
+            self._maybe_compute()
 
     def step_subscriptions(self) -> list:
         return super().step_subscriptions() + [self._ack_sub]     # the recorder's PROGRESS
@@ -123,7 +132,7 @@ class PlantNode(LockstepNode):
         final = self.clock.finished(step, out.locked)
         self.completed = step
         self._send(self._codec.encode(int(round(step * self.h * 1e9)), self.run_id, step,
-                                      plant_state_fields(out, final), plant_state_tail(out)))
+                                      plant_state_fields(out, final), plant_state_tail(out)), step)
         if final:
             self._stepping_wall_s = time.monotonic() - self._t0_wall
         return final

@@ -25,6 +25,12 @@ START tick). Every participant computes step k as soon as it holds every input s
   status, asks for a RESEND when nothing moves (a message published before its reader matched),
   names a stalled participant (:func:`culprit`) and ends the run when every participant has
   acknowledged the final step.
+* Recovery of a lost message: RESEND carries the oldest step a roster member may still lack
+  (:func:`resend_from`); each participant re-publishes every output it keeps
+  (:data:`OUTPUT_HISTORY` steps) from that step on. The recorder lags the others by up to
+  FLOW_WINDOW steps, so its lost input is older than its producer's newest output; and the
+  recorder's heartbeat carries its progress, so a lost PROGRESS costs one heartbeat period.
+  A re-sent message of a step its receiver is past is ignored without counting.
 * Heartbeats: every participant sends LockstepAck HEARTBEAT (JOIN while idle) every
   :data:`HEARTBEAT_PERIOD_S` from a thread of its own, also while it computes; its ``step`` is
   the number of steps it has completed (the step it works on next). ACK's ``step`` is the final
@@ -56,6 +62,8 @@ FLOW_WINDOW = 48            # steps the plant may run ahead of the recorder's PR
 PROGRESS_EVERY = 16         # the recorder reports PROGRESS every this many steps (or sooner
                             # when the plant is half a window ahead of the last report)
 PENDING_LIMIT = FLOW_WINDOW + 8   # early inputs kept per topic
+OUTPUT_HISTORY = FLOW_WINDOW + 8  # steps of its outputs a participant keeps for a RESEND: the
+                                  # recorder may lack one up to FLOW_WINDOW + 1 steps back
 HEARTBEAT_PERIOD_S = 0.2
 
 # LockstepAck kinds
@@ -131,18 +139,19 @@ class StepInputs:
         self.run_id: int | None = None
         self.have: dict[str, object] = {}
         self.early: dict[int, dict[str, object]] = {}
-        self.previous: dict[str, object] = {}
 
     def reset(self, run_id: int | None, topics: tuple[str, ...] | None = None) -> None:
         self.run_id, self.k = run_id, 0
         if topics is not None:
             self.topics = tuple(topics)
-        self.have, self.previous = {}, {}
+        self.have = {}
         self.early = {}
 
     def offer(self, topic: str, step: int, payload, same) -> str | None:
         """Hold ``payload`` (input ``topic`` of ``step`` in the current run). None if taken or
-        a repeat of a held one (``same(a, b)``); else why it is refused."""
+        a repeat of a held one (``same(a, b)``) or of a step already done (a RESEND: the
+        producer re-publishes what it keeps, its roster identity checked by the caller); else
+        why it is refused."""
         k = self.k
         if step == k:
             held = self.have.get(topic)
@@ -157,10 +166,9 @@ class StepInputs:
                 return None if same(held, payload) else f"a second, different message for step {step}"
             slot[topic] = payload
             return None
-        if step == k - 1 and topic in self.previous and same(self.previous[topic], payload):
+        if step < k:
             return None                                    # a re-sent copy (RESEND)
-        where = "in the past" if step < k else "too far in the future"
-        return f"step {step} {where} (current step {k} of run {self.run_id})"
+        return f"step {step} too far in the future (current step {k} of run {self.run_id})"
 
     def complete(self) -> bool:
         have = self.have
@@ -171,8 +179,21 @@ class StepInputs:
 
     def advance(self) -> None:
         """Step k is done: k + 1 becomes current, with what arrived early for it."""
-        self.previous, self.k = self.have, self.k + 1
+        self.k += 1
         self.have = self.early.pop(self.k, {})
+
+
+def resend_from(roster: tuple[str, ...], completed: dict[str, int],
+                final_step: int | None) -> int:
+    """The step a RESEND asks to re-send from: the oldest one whose inputs a roster member that
+    has not finished may still lack (the plant: its next step's, ``completed`` = the last
+    PlantState; the others: the step after their last completed one)."""
+    needs = []
+    for name in roster:
+        c = completed.get(name, -1)
+        if final_step is None or c < final_step:
+            needs.append(c if name == "plant" else c + 1)
+    return max(min(needs, default=0), 0)
 
 
 def culprit(roster: tuple[str, ...], completed: dict[str, int], final_step: int | None,

@@ -370,13 +370,17 @@ class SimClock(_node_base()):  # type: ignore[misc]
             spin_once(0.05)
 
     def _send_tick(self, command: int) -> None:
+        """START / STOP (step: the plant's) or RESEND (step: re-send from there,
+        ``protocol.resend_from``)."""
         sc = self.config.scenario
         m = self._tick_msg
-        m.run_id, m.step, m.macro_step_s, m.final = self.run_id, self.plant_step(), self.h, False
+        step = P.resend_from(self.roster, self.completed, self.final_step) \
+            if command == P.RESEND else self.plant_step()
+        m.run_id, m.step, m.macro_step_s, m.final = self.run_id, step, self.h, False
         m.end_time_s, m.end_after_lockup_s = sc.end_time_s, sc.end_after_lockup_s
         m.command, m.realtime, m.roster = command, bool(self.realtime), list(self.roster)
         m.roster_ids = [P.roster_id(*self.ids[n]) for n in self.roster]
-        set_stamp(m.header, m.step * self.h)
+        set_stamp(m.header, self.plant_step() * self.h)
         self._tick_pub.publish(m)
 
     def _run(self, spin_once) -> int:
