@@ -84,6 +84,11 @@ def stop_spinning() -> None:
         spinner.wake()
 
 
+def stopping() -> bool:
+    """Has stop_spinning() been called (for loops of their own, like the recorder's)?"""
+    return _STOP.is_set()
+
+
 class Spinner:
     """Single-threaded spin over one node's subscriptions and services (no executor).
 

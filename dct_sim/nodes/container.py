@@ -118,6 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, _sigint)         # handled in Python, as sim_clock's own_signals
     import rclpy
     from rclpy.signals import SignalHandlerOptions
+    from dct_sim.nodes.recorder import setup_errors
     from dct_sim.schema import ConfigError
     try:
         rclpy.init(args=ros_argv, signal_handler_options=SignalHandlerOptions.NO)
@@ -132,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         try:
             members = _construct(names)
-        except ConfigError as err:
+        except (ConfigError, *setup_errors()) as err:
             print(f"container: error: {err}", file=sys.stderr, flush=True)
             return 2
         finally:

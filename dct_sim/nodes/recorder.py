@@ -55,7 +55,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from dct_sim import topics as T
-from dct_sim.nodes.common import MASTER_LOST_AFTER_S, shutdown_node
+from dct_sim.nodes.common import MASTER_LOST_AFTER_S
 from dct_sim.bags import cdr
 
 PARTICIPANT = "recorder"
@@ -526,6 +526,103 @@ def _string_list(value) -> list[str]:
     return [str(v) for v in (value or []) if str(v).strip()]
 
 
+def _recorder_of(node) -> "Recorder":
+    """The Recorder that node's parameters ask for: every parameter checked (type, range,
+    finite) and no unknown override, else ConfigError / ValueError / BagError (one line)."""
+    from dct_sim.ros_params import node_parameter, unknown_overrides
+    from dct_sim.schema import ConfigError
+
+    def p(name, default, expected, check=None):
+        return node_parameter(node, name, default, expected, check)
+    strings = "a list of topic names"
+    bag_path = p("bag_path", "", "a bag directory path (or empty: the default)") \
+        or default_bag_path()
+    topics = _string_list(p("topics", list(T.DEFAULT_RECORDED_TOPICS), strings,
+                            lambda v: all(isinstance(x, str) for x in v)))
+    lockstep = p("lockstep", True, "true or false")
+    exp_param = p("expected_topics", ["auto"], strings + " (or ['auto'])",
+                  lambda v: all(isinstance(x, str) for x in v))
+    expected = ([t for t in T.LOCKSTEP_DATA_TOPICS if t in topics]
+                if list(exp_param) == ["auto"] else _string_list(exp_param))
+    positive = "a positive number"
+    options = dict(
+        compression=p("compression", "zstd", "zstd, lz4 or none",
+                      lambda v: v in ("zstd", "lz4", "none")),
+        chunk_size=p("chunk_size", 1 << 20, "a positive integer (bytes)", lambda v: v > 0),
+        max_chunk_age_s=p("max_chunk_age_s", 0.5, positive + " of seconds",
+                          lambda v: v > 0),
+        after_final=p("after_final", "exit", "exit or continue",
+                      lambda v: v in ("exit", "continue")),
+        final_linger_s=p("final_linger_s", 1.0, "a number of seconds >= 0",
+                         lambda v: v >= 0),
+        join_period_s=p("join_period_s", 0.2, positive + " of seconds", lambda v: v > 0),
+        batch_s=p("batch_s", BATCH_S, "a number of seconds in [0, 0.1]",
+                  lambda v: 0 <= v <= 0.1),
+        queue_depth=p("queue_depth", 2000, "a positive integer", lambda v: v > 0))
+    declared = ["bag_path", "topics", "lockstep", "expected_topics", *options]
+    unknown = unknown_overrides(getattr(node, "_parameter_overrides", {}), declared)
+    if unknown:
+        raise ConfigError("node recorder: ROS parameter", unknown[0],
+                          node._parameter_overrides[unknown[0]].value,
+                          "a declared parameter (see docs/RECORDING.md)")
+    return Recorder(node, bag_path, topics, lockstep, expected, **options)
+
+
+def setup_errors() -> tuple:
+    """What a bad parameter, an existing bag or an unknown topic raises: one line each."""
+    from dct_sim.bags.writer import BagError
+    return (ValueError, BagError)
+
+
+class RecorderNode:
+    """The recorder node: its rclpy node, the Recorder behind it and its heartbeat, as a unit
+    that ``main()`` and a container (dct_sim.nodes.container) both run: construct, ``spin()``
+    (an exit code), ``destroy_node()`` (drains, closes the bag honestly, says LEAVE)."""
+
+    def __init__(self, keep_going=lambda: True):
+        import rclpy
+        self.node = rclpy.create_node("recorder")
+        self._keep_going = keep_going
+        try:
+            self.rec = _recorder_of(self.node)
+        except Exception:
+            self.node.destroy_node()
+            raise
+
+    def get_name(self) -> str:
+        return self.node.get_name()
+
+    def spin(self) -> int:
+        import rclpy
+        from dct_sim.nodes.common import Heartbeat, stopping
+        rec = self.rec
+        heartbeat = Heartbeat(rec.beat, rec.join_period_s)
+        rec.beat()
+        heartbeat.start()
+        try:
+            rec.spin(lambda: self._keep_going() and not stopping() and rclpy.ok())
+        finally:
+            heartbeat.stop()
+        return 1 if rec.failed is not None else 0
+
+    def destroy_node(self) -> None:
+        rec = self.rec
+        try:
+            rec.drain()
+        except Exception:  # noqa: BLE001 - the context may be gone; keep what we have
+            pass
+        open_run = rec.lockstep and rec.run_id is not None and rec.final_run != rec.run_id \
+            and rec.run_id not in rec.finished_runs
+        rec.close_bag(cut_short=f"recorder stopped (SIGINT/SIGTERM) during run {rec.run_id}"
+                      if open_run else rec.run_failed)
+        try:
+            rec.send(KIND_LEAVE)
+            time.sleep(0.05)       # let DDS deliver it before the participant goes away
+        except Exception:  # noqa: BLE001
+            pass
+        self.node.destroy_node()
+
+
 def main(argv: list[str] | None = None) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException
@@ -543,86 +640,24 @@ def main(argv: list[str] | None = None) -> int:
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    rec = None
+    unit = None
     rc = 0
     try:
-        node = rclpy.create_node("recorder")
         try:
-            # every parameter checked (type, range, finite) and no unknown override: a bad one
-            # is one line and exit 2, like the other nodes (dct_sim.ros_params.node_parameter)
-            from dct_sim.ros_params import node_parameter, unknown_overrides
-            from dct_sim.schema import ConfigError
-
-            def p(name, default, expected, check=None):
-                return node_parameter(node, name, default, expected, check)
-            strings = "a list of topic names"
-            bag_path = p("bag_path", "", "a bag directory path (or empty: the default)") \
-                or default_bag_path()
-            topics = _string_list(p("topics", list(T.DEFAULT_RECORDED_TOPICS), strings,
-                                    lambda v: all(isinstance(x, str) for x in v)))
-            lockstep = p("lockstep", True, "true or false")
-            exp_param = p("expected_topics", ["auto"], strings + " (or ['auto'])",
-                          lambda v: all(isinstance(x, str) for x in v))
-            expected = ([t for t in T.LOCKSTEP_DATA_TOPICS if t in topics]
-                        if list(exp_param) == ["auto"] else _string_list(exp_param))
-            positive = "a positive number"
-            options = dict(
-                compression=p("compression", "zstd", "zstd, lz4 or none",
-                              lambda v: v in ("zstd", "lz4", "none")),
-                chunk_size=p("chunk_size", 1 << 20, "a positive integer (bytes)", lambda v: v > 0),
-                max_chunk_age_s=p("max_chunk_age_s", 0.5, positive + " of seconds",
-                                  lambda v: v > 0),
-                after_final=p("after_final", "exit", "exit or continue",
-                              lambda v: v in ("exit", "continue")),
-                final_linger_s=p("final_linger_s", 1.0, "a number of seconds >= 0",
-                                 lambda v: v >= 0),
-                join_period_s=p("join_period_s", 0.2, positive + " of seconds", lambda v: v > 0),
-                batch_s=p("batch_s", BATCH_S, "a number of seconds in [0, 0.1]",
-                          lambda v: 0 <= v <= 0.1),
-                queue_depth=p("queue_depth", 2000, "a positive integer", lambda v: v > 0))
-            declared = ["bag_path", "topics", "lockstep", "expected_topics", *options]
-            unknown = unknown_overrides(getattr(node, "_parameter_overrides", {}), declared)
-            if unknown:
-                raise ConfigError("node recorder: ROS parameter", unknown[0],
-                                  node._parameter_overrides[unknown[0]].value,
-                                  "a declared parameter (see docs/RECORDING.md)")
-            rec = Recorder(node, bag_path, topics, lockstep, expected, **options)
-            join_period = options["join_period_s"]
-        except Exception as err:  # bad parameters, bag exists, unknown topic: one line
-            from dct_sim.bags.writer import BagError
-            if isinstance(err, (ValueError, BagError)):
-                print(f"recorder: error: {err}", file=sys.stderr)
-                return 2
-            raise
-        from dct_sim.nodes.common import Heartbeat
-        heartbeat = Heartbeat(rec.beat, join_period)
-        rec.beat()
-        heartbeat.start()
-        try:
-            rec.spin(lambda: stop["signal"] is None and rclpy.ok())
-            if rec.failed is not None:
-                rc = 1
-        finally:
-            heartbeat.stop()
+            unit = RecorderNode(lambda: stop["signal"] is None)
+        except setup_errors() as err:  # bad parameters, bag exists, unknown topic: one line
+            print(f"recorder: error: {err}", file=sys.stderr)
+            return 2
+        rc = unit.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if rec is not None:
-            try:
-                rec.drain()
-            except Exception:  # noqa: BLE001 - the context may be gone; keep what we have
-                pass
-            open_run = rec.lockstep and rec.run_id is not None and rec.final_run != rec.run_id \
-                and rec.run_id not in rec.finished_runs
-            rec.close_bag(cut_short=f"recorder stopped (SIGINT/SIGTERM) during run {rec.run_id}"
-                          if open_run else rec.run_failed)
-            try:
-                rec.send(KIND_LEAVE)
-                time.sleep(0.05)       # let DDS deliver it before the participant goes away
-            except Exception:  # noqa: BLE001
-                pass
-        shutdown_node(node, old)
+        if unit is not None:
+            unit.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
     return rc
 
 
