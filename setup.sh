@@ -9,7 +9,8 @@
 #   6 dct_sim         pip install -e . (editable: new modules under dct_sim/ need no re-install)
 #   7 data files      share/ament_index marker, share/dct_sim/{package.xml,config/*.yaml} and the
 #                     lib/dct_sim/<node> wrappers that `ros2 run` looks for (pip's editable
-#                     install does not install setup.py's data_files, so this step does)
+#                     install does not install setup.py's data_files, so this step does),
+#                     and .venv/dct_sim_env.sh (source it to use ros2cli: AMENT_PREFIX_PATH)
 #   8 check           .venv/bin/dct-sim doctor
 #
 # Idempotent: steps 4-6 run only when their inputs changed (hashes in .venv/.dct_setup/), step 7
@@ -251,6 +252,29 @@ print(f"{len(wanted)} {changed}")
 '
 run data-files "installing data files" "$VPY" -c "$DATA_SCRIPT" "$ROOT" "$VENV" "$STAMPS/data_files.txt"
 read -r DATA_TOTAL DATA_CHANGED < <(tail -n 1 "$LOGS/data-files.log")
+
+# .venv/dct_sim_env.sh: `source` it to use ros2cli (ros2 run/topic/param/bag) with this venv,
+# with no ROS install to source: without AMENT_PREFIX_PATH every `ros2` command fails
+# ("Environment variable 'AMENT_PREFIX_PATH' is not set or empty"). Rewritten only when it differs.
+ENV_FILE="$VENV/dct_sim_env.sh"
+ENV_TEXT=$(cat <<EOF
+# written by ./setup.sh: source it (bash, zsh, sh) to use ros2cli with $VENV (docs/INSTALL.md)
+case ":\${AMENT_PREFIX_PATH:-}:" in
+    *":$VENV:"*) ;;
+    *) export AMENT_PREFIX_PATH="$VENV\${AMENT_PREFIX_PATH:+:\$AMENT_PREFIX_PATH}" ;;
+esac
+case ":\$PATH:" in
+    *":$VENV/bin:"*) ;;
+    *) export PATH="$VENV/bin:\$PATH" ;;
+esac
+export ROS_AUTOMATIC_DISCOVERY_RANGE="\${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+EOF
+)
+if [ ! -f "$ENV_FILE" ] || [ "$(cat "$ENV_FILE")" != "$ENV_TEXT" ]; then
+    printf '%s\n' "$ENV_TEXT" >"$ENV_FILE"
+    DATA_CHANGED=$((DATA_CHANGED + 1))
+fi
+DATA_TOTAL=$((DATA_TOTAL + 1))
 if [ "$DATA_CHANGED" = 0 ]; then
     done_step "$DATA_TOTAL files up to date"
 else

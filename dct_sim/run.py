@@ -404,7 +404,7 @@ def run(args) -> int:
         "plant": cfg,
         "tcu": cfg + ([] if args.tcu == "ours" else
                              ["lockstep:=false", f"rate_hz:={float(args.tcu_rate)!r}"]),
-        "recorder": [f"bag_path:={out}"],
+        "recorder": cfg + [f"bag_path:={out}"],      # the bag's metadata names the config
         "sim_clock": cfg + step + ["participants:=[" + ",".join(PARTICIPANTS) + "]",
                                    f"realtime:={'true' if args.realtime else 'false'}",
                                    f"participant_timeout_s:={float(args.join_timeout)!r}",

@@ -35,6 +35,8 @@ import sys
 import time
 from typing import Callable
 
+from dct_sim.nodes import announce
+
 HOT_TIMEOUT_S = 0.02      # a hot wait that long with nothing: wait on everything once
 CONTROL_SWEEP_S = 0.005   # while hot, ticks, statuses and /clock are taken at least this often
 IDLE_WAIT_S = 0.2
@@ -385,6 +387,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         self.rejected = 0
         self._ended_runs: list[int] = []
         self._spinner: Spinner | None = None
+        self._run_wall0: float | None = None    # wall clock (monotonic) the run started at
         self._joined_unmatched = -1             # JOIN.step last sent (outputs not yet matched)
         self._heartbeat = Heartbeat(self._beat, protocol.HEARTBEAT_PERIOD_S, self._join_due,
                                     self._join_pending)
@@ -549,7 +552,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
                 if prefix != self._master:     # a second master while a run goes on
                     self.foreign_message(self._topics.LOCKSTEP_TICK, prefix)
                     return
-                self._end_run()
+                self._end_run(f"superseded by run {msg.run_id}")
             self._master, self._master_heard = prefix, time.monotonic()
             self._allowed = {prefix} | {p for p, _ in ids.values()}
             self._producers = {t: ids[r][0] for t, r in P.PRODUCER.items() if r in ids}
@@ -567,10 +570,11 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
                 if data is not None:
                     publish(data)
         elif cmd == P.STOP and msg.run_id == self.run_id and self.running:
-            self._end_run()
+            self._end_run("stopped by sim_clock (STOP)")
 
     def _start_run(self, spec) -> None:
         self.spec, self.run_id, self.running = spec, spec.run_id, True
+        self._run_wall0 = announce.run_started(self, spec.run_id, spec.exchange_step_s, spec.roster)
         self.h, self.k, self.t_k, self.completed, self.rejected = spec.exchange_step_s, 0, 0.0, -1, 0
         self.foreign, self.foreign_last = 0, ""
         for out in self._outputs:
@@ -625,7 +629,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
                 return
             if final:
                 self._ack(self.completed)
-                self._end_run()
+                self._end_run("done (final step computed)")
                 return
             flow.advance()
             self.k = flow.k
@@ -693,7 +697,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         m.phase = self.phase()
         m.rejected_messages = self.rejected
         self._status_pub.publish(m)
-        self._end_run()
+        self._end_run(f"FAILED (numerical failure in {self.role})", error=True)
 
     # -- acknowledgements and heartbeats ------------------------------------------------------
     def _send_ack(self, kind: int, run_id: int, step: int, note: str = "") -> None:
@@ -748,9 +752,12 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
                 f"run {lost}: no word from its sim_clock for "
                 f"{time.monotonic() - self._master_heard:.0f} s (killed or hung?); run abandoned, "
                 "waiting for a new one")
-            self._end_run()
+            self._end_run("abandoned (no word from its sim_clock)")
 
-    def _end_run(self) -> None:
+    def _end_run(self, outcome: str = "ended", error: bool = False) -> None:
+        if self.running:
+            announce.run_ended(self, self.run_id, self.completed + 1, self._run_wall0, outcome,
+                               error=error)
         if self.run_id is not None and self.run_id not in self._ended_runs:
             self._ended_runs.append(self.run_id)
             del self._ended_runs[:-16]
@@ -770,7 +777,8 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
             if prefix not in self._allowed:
                 self.foreign_message(self._topics.RUN_STATUS, prefix)
                 return
-            self._end_run()
+            self._end_run("ended by sim_clock's " + ("DONE" if msg.state == RS.STATE_DONE
+                                                     else "FAILED") + " status")
 
     def leave(self) -> None:
         try:
@@ -816,6 +824,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         spin_once = spinner.spin_once
         self._beat()
         self._heartbeat.start()
+        announce.ready(self, self.role)
         try:
             while True:
                 if self._master_lost is not None:

@@ -117,7 +117,7 @@ class PlantNode(LockstepNode):
         self._t0_wall = time.monotonic()
         if self._publish(0, self.out):
             self._ack(0)
-            self._end_run()
+            self._end_run("done (final step computed)")
 
     def _publish(self, step: int, out) -> bool:
         final = self.clock.finished(step, out.locked)

@@ -55,6 +55,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from dct_sim import topics as T
+from dct_sim.nodes import announce
 from dct_sim.nodes.common import MASTER_LOST_AFTER_S, shutdown_node
 from dct_sim.bags import cdr
 
@@ -81,10 +82,13 @@ class Recorder:
                  expected_topics: list[str], compression: str = "zstd",
                  chunk_size: int = 1 << 20, max_chunk_age_s: float = 0.5,
                  after_final: str = "exit", final_linger_s: float = 1.0,
-                 join_period_s: float = 0.2, queue_depth: int = 2000, batch_s: float = BATCH_S):
+                 join_period_s: float = 0.2, queue_depth: int = 2000, batch_s: float = BATCH_S,
+                 bag_metadata: dict[str, str] | None = None):
         from dct_interfaces.msg import LockstepAck
 
         self.node = node
+        self.bag_metadata = dict(bag_metadata or {})   # custom_data of every bag (config_file)
+        self.run_wall0: float | None = None            # wall clock the current run started at
         self.log = node.get_logger()
         unknown = [t for t in topics if t not in T.TOPIC_TYPES]
         if unknown:
@@ -170,7 +174,8 @@ class Recorder:
         from dct_sim.bags.writer import BagWriter
         self.writer = BagWriter(path, compression=self.compression, chunk_size=self.chunk_size,
                                 max_chunk_age_s=self.max_chunk_age_s,
-                                custom_data={"recorder_topics": ",".join(self.topics)})
+                                custom_data={"recorder_topics": ",".join(self.topics),
+                                             **self.bag_metadata})
         self.ids = {t: self.writer.add_topic(t, T.TOPIC_TYPES[t], [T.qos_spec(t)])
                     for t in self.topics}
         self.last_clock_ns = 0
@@ -375,8 +380,10 @@ class Recorder:
                     return
             else:                              # a new master while our run never ended: never
                 self.finished_runs.add(self.run_id)    # two runs in one bag
-                self.close_bag(cut_short=f"run {self.run_id} never ended: run {tick.run_id} "
-                               "started (sim_clock restarted?)")
+                why = f"run {self.run_id} never ended: run {tick.run_id} started (sim_clock " \
+                    "restarted?)"
+                self.close_bag(cut_short=why)
+                self.log_run_end(f"cut short ({why})", "", error=True)
                 self.bag_index += 1
                 self._open_bag(f"{self.base_path}_{self.bag_index}")
                 self.log.info(f"run {tick.run_id} goes to {self.writer.path}")
@@ -389,6 +396,8 @@ class Recorder:
         self.newest_step = -1
         self.producers = {t: ids[r][0] for t, r in self.P.PRODUCER.items() if r in ids}
         self.waiting = False
+        self.run_wall0 = announce.run_started(self.node, tick.run_id, tick.macro_step_s,
+                                              tick.roster, f"recording to {self.writer.path}")
         early, self.prestart = self.prestart, []
         for topic, data, prefix, guid in early:
             if prefix.run_id == self.run_id and topic in self.run_expected and \
@@ -445,11 +454,14 @@ class Recorder:
         self.final_acked_at = None
         self._finish_requested = False
         failed, self.run_failed = self.run_failed, None
+        outcome = f"bag cut short ({failed})" if failed else "done (final step recorded)"
         if self.after_final == "exit":
             self.close_bag(cut_short=failed)
+            self.log_run_end(outcome, "exiting", error=failed is not None)
             self.done = True
             return
         self.close_bag(cut_short=failed)
+        self.log_run_end(outcome, "waiting for the next run", error=failed is not None)
         self.bag_index += 1
         self._open_bag(f"{self.base_path}_{self.bag_index}")
         self.have.clear()
@@ -459,6 +471,14 @@ class Recorder:
         self.final_run = None
         self.waiting = True
         self.log.info(f"next run goes to {self.writer.path}")
+
+    def log_run_end(self, outcome: str, then: str, error: bool = False) -> None:
+        """The run's end line (steps held = complete in the bag), once per run."""
+        if self.run_id is None or self.run_wall0 is None:
+            return
+        announce.run_ended(self.node, self.run_id, self.progress + 1, self.run_wall0, outcome,
+                           f"bag {self.writer.path}" + (f"; {then}" if then else ""), error)
+        self.run_wall0 = None
 
     def send(self, kind: int, step: int = 0) -> None:
         msg = self._ack_cls()
@@ -516,6 +536,16 @@ def _wait_set(node):
     return _rclpy, SignalHandlerGuardCondition(node.context)
 
 
+def config_metadata(config_file: str) -> dict[str, str]:
+    """What the bag's metadata says of the configuration: ``config_file`` (absolute path) and
+    ``config_sha256`` (of every value the file loads to, ``study.definition.config_digest``).
+    A bad file raises :class:`~dct_sim.schema.ConfigError` (one line, exit 2)."""
+    from dct_sim.config import load_config
+    from dct_sim.study.definition import config_digest
+    path = Path(config_file).resolve()
+    return {"config_file": str(path), "config_sha256": config_digest(load_config(path))}
+
+
 def _string_list(value) -> list[str]:
     return [str(v) for v in (value or []) if str(v).strip()]
 
@@ -547,10 +577,14 @@ def main(argv: list[str] | None = None) -> int:
             # is one line and exit 2, like the other nodes (dct_sim.ros_params.node_parameter)
             from dct_sim.ros_params import node_parameter, unknown_overrides
             from dct_sim.schema import ConfigError
+            from dct_sim.config import default_scenario_path
 
             def p(name, default, expected, check=None):
                 return node_parameter(node, name, default, expected, check)
             strings = "a list of topic names"
+            bag_metadata = config_metadata(
+                p("config_file", str(default_scenario_path()), "a path to a scenario YAML file",
+                  lambda v: bool(v)))
             bag_path = p("bag_path", "", "a bag directory path (or empty: the default)") \
                 or default_bag_path()
             topics = _string_list(p("topics", list(T.DEFAULT_RECORDED_TOPICS), strings,
@@ -575,13 +609,15 @@ def main(argv: list[str] | None = None) -> int:
                 batch_s=p("batch_s", BATCH_S, "a number of seconds in [0, 0.1]",
                           lambda v: 0 <= v <= 0.1),
                 queue_depth=p("queue_depth", 2000, "a positive integer", lambda v: v > 0))
-            declared = ["bag_path", "topics", "lockstep", "expected_topics", *options]
+            declared = ["bag_path", "topics", "lockstep", "expected_topics", "config_file",
+                        *options]
             unknown = unknown_overrides(getattr(node, "_parameter_overrides", {}), declared)
             if unknown:
                 raise ConfigError("node recorder: ROS parameter", unknown[0],
                                   node._parameter_overrides[unknown[0]].value,
                                   "a declared parameter (see docs/RECORDING.md)")
-            rec = Recorder(node, bag_path, topics, lockstep, expected, **options)
+            rec = Recorder(node, bag_path, topics, lockstep, expected, **options,
+                           bag_metadata=bag_metadata)
             join_period = options["join_period_s"]
         except Exception as err:  # bad parameters, bag exists, unknown topic: one line
             from dct_sim.bags.writer import BagError
@@ -593,6 +629,8 @@ def main(argv: list[str] | None = None) -> int:
         heartbeat = Heartbeat(rec.beat, join_period)
         rec.beat()
         heartbeat.start()
+        announce.ready(node, "recorder", f"sim_clock's START (recording to {rec.writer.path})",
+                       joined=lockstep)
         try:
             rec.spin(lambda: stop["signal"] is None and rclpy.ok())
             if rec.failed is not None:
@@ -611,6 +649,8 @@ def main(argv: list[str] | None = None) -> int:
                 and rec.run_id not in rec.finished_runs
             rec.close_bag(cut_short=f"recorder stopped (SIGINT/SIGTERM) during run {rec.run_id}"
                           if open_run else rec.run_failed)
+            if open_run:
+                rec.log_run_end("stopped (SIGINT/SIGTERM)", "exiting", error=True)
             try:
                 rec.send(KIND_LEAVE)
                 time.sleep(0.05)       # let DDS deliver it before the participant goes away

@@ -24,6 +24,8 @@ import time
 from dct_sim import topics as T
 from dct_sim.nodes.common import shutdown_node
 
+PROGRESS_PERIOD_S = 2.0     # a progress line at most this often (none per message)
+
 
 class ReplayError(Exception):
     pass
@@ -89,6 +91,11 @@ class Replayer:
             self.clock_pub = node.create_publisher(Clock, T.CLOCK, T.qos_for(T.CLOCK))
         self.published = {t: 0 for t in self.pubs}
         self.clock_published = 0
+        self.bag_path = bag_path
+        meta = self.reader.metadata or _metadata(bag_path)
+        self.planned = sum(t.message_count for t in meta.topics if t.name in self.pubs) \
+            if meta is not None else None         # messages of one pass (metadata.yaml says)
+        self.custom_data = dict(meta.custom_data or {}) if meta is not None else {}
 
     def wait_for_subscribers(self, timeout_s: float, stop) -> bool:
         """Wait until every publisher has a subscriber (or timeout); True if they all have."""
@@ -107,15 +114,20 @@ class Replayer:
         self.clock_published += 1
 
     def play_once(self, stop) -> bool:
-        """Publish the bag once; False if stopped."""
+        """Publish the bag once; False if stopped. Logs progress at most every
+        :data:`PROGRESS_PERIOD_S` (a clock read per message, no line)."""
         start_wall = time.monotonic()
         first = None
         last_clock = None
+        report_at = start_wall + PROGRESS_PERIOD_S
         for m in self.reader.messages(list(self.pubs)):
             if stop():
                 return False
             if first is None:
                 first = m.log_time_ns
+            if time.monotonic() >= report_at:
+                report_at = time.monotonic() + PROGRESS_PERIOD_S
+                self._log_progress((m.log_time_ns - first) * 1e-9)
             if self.rate > 0:
                 due = start_wall + (m.log_time_ns - first) * 1e-9 / self.rate
                 while True:
@@ -135,10 +147,54 @@ class Replayer:
                              "replayed every complete chunk")
         return True
 
+    def _log_progress(self, played_s: float) -> None:
+        done = sum(self.published.values())
+        of = f" of {self.planned}" if self.planned and not self.loop else ""
+        self.log.info(f"played {played_s:.3f} s of recorded time, {done}{of} messages")
+
     def run(self, stop) -> None:
+        """Play the bag (again and again with ``loop``) until done or ``stop()``; logs a start
+        line, progress (:meth:`play_once`) and an end line."""
+        what = f"{self.planned} messages" if self.planned is not None else "its messages"
+        self.log.info(f"replay of {self.bag_path} started: {what} on {len(self.pubs)} topics, "
+                      f"rate {self.rate:g}" + (" (as fast as possible)" if self.rate == 0 else "")
+                      + (", looping" if self.loop else "")
+                      + (", /clock from the stamps" if self.clock_pub is not None else ""))
+        t0 = time.monotonic()
+        passes = 0
         while not stop():
-            if not self.play_once(stop) or not self.loop:
+            finished = self.play_once(stop)
+            passes += finished
+            if not finished or not self.loop:
                 break
+        self.log.info(f"replay of {self.bag_path} ended: {'stopped' if stop() else 'done'}, "
+                      f"{sum(self.published.values())} messages, {self.clock_published} /clock"
+                      f" in {time.monotonic() - t0:.3f} s wall"
+                      + (f", {passes} passes" if self.loop else ""))
+
+    def check_config(self, config_file: str) -> None:
+        """``config_file`` (the parameter every dct_sim node takes) must load; warn if the bag's
+        metadata names another configuration (its ``config_sha256``, written by the recorder)."""
+        from dct_sim.nodes.recorder import config_metadata
+        mine = config_metadata(config_file)
+        theirs = self.custom_data.get("config_sha256")
+        if theirs and theirs != mine["config_sha256"]:
+            self.log.warning(f"{self.bag_path} was recorded with "
+                             f"{self.custom_data.get('config_file', 'another configuration')}, "
+                             f"not with the values of {mine['config_file']}")
+
+
+def _metadata(bag_path: str):
+    """The bag directory's metadata.yaml, or None (a bare .mcap file, or none readable)."""
+    from pathlib import Path
+    from dct_sim.bags.metadata import BagMetadata, MetadataError
+    p = Path(bag_path)
+    if not (p / "metadata.yaml").is_file():
+        return None
+    try:
+        return BagMetadata.load(p)
+    except (MetadataError, OSError):
+        return None
 
 
 def _install_signals(stop: dict):
@@ -226,11 +282,14 @@ def main(argv: list[str] | None = None) -> int:
             print("replay: error: parameter bag_path is required", file=sys.stderr)
             return 2
         topics = [str(t) for t in p("topics", [""]).value if str(t)]
+        config_file = str(p("config_file", "").value)
         try:
             rp = Replayer(node, bag, float(p("rate", 1.0).value), bool(p("loop", False).value),
                           topics or None, bool(p("publish_clock", True).value),
                           bool(p("allow_partial", False).value))
-        except ReplayError as err:
+            if config_file:
+                rp.check_config(config_file)
+        except (ReplayError, ValueError) as err:   # ValueError: a bad config_file (ConfigError)
             print(f"replay: error: {err}", file=sys.stderr)
             return 2
         is_stopped = lambda: stop["sig"] is not None  # noqa: E731

@@ -33,7 +33,7 @@ import time
 
 from dct_sim.nodes.common import (MASTER_LOST_AFTER_S, Spinner, Terminated, main_entry,
                                    set_stamp, use_sim_time)
-from dct_sim.nodes import protocol as P
+from dct_sim.nodes import announce, protocol as P
 from dct_sim.ros_params import NODE_SECTIONS, declare_config, node_parameter
 
 DEFAULT_PARTICIPANTS = list(P.ROLES)
@@ -308,8 +308,11 @@ class SimClock(_node_base()):  # type: ignore[misc]
         self._clock_pub.publish(self._clock_msg)
 
     def _finish(self, state: int, reason: str) -> int:
+        running = self.state == self._RS.STATE_RUNNING
         self.state = state
         end = time.monotonic()
+        if running:
+            self.publish_clock()          # the run's last /clock: its end time, in every bag
         self.publish_status(reason)
         try:
             # delivery over shared memory is immediate; the acknowledgements lag (and a dead or
@@ -388,6 +391,11 @@ class SimClock(_node_base()):  # type: ignore[misc]
             self.last_heard[name] = now            # heard when it joined; silence counts from here
         self.publish_status()
         self._send_tick(P.START)
+        self.publish_clock()              # the run's first /clock (t = 0), in every bag
+        sc = self.config.scenario
+        announce.run_started(self, self.run_id, self.h, self.roster,
+                             f"ends at {sc.end_time_s:g} s or {sc.end_after_lockup_s:g} s after "
+                             "lockup" + (", real time" if self.realtime else ""))
         last_start = last_status = last_resend = now
         roster = set(self.roster)
         while True:
@@ -461,6 +469,8 @@ class SimClock(_node_base()):  # type: ignore[misc]
     def spin(self) -> int:
         spinner = Spinner(self)
         spinner.set_hot([self._ack_sub])
+        announce.ready(self, "sim_clock", ", ".join(self.participants) + " to join",
+                       joined=False)
         try:
             if not self._wait_for_participants(spinner.spin_once):
                 return self._finish(self._RS.STATE_FAILED, self.reason)

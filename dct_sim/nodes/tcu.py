@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import time
 
+from dct_sim.nodes import announce
 from dct_sim.nodes.common import LockstepNode, run_main
 from dct_sim.ros_params import NODE_SECTIONS
 
@@ -84,6 +85,7 @@ class TcuNode(LockstepNode):
         step, run, next_t = 0, None, time.monotonic()
         self._beat()
         self._heartbeat.start()
+        announce.ready(self, "tcu", f"PlantState (free-running at {self.rate_hz:g} Hz)")
         try:
             while True:
                 now = time.monotonic()
@@ -100,6 +102,8 @@ class TcuNode(LockstepNode):
                 if r != run:                             # a new run: a fresh controller
                     run, step = r, 0
                     self.reset()
+                    self.get_logger().info(f"run {r} started: a command every {period:g} s of "
+                                           "wall time from its latest PlantState")
                 self.h = period
                 i_locked, _ = self._ps
                 self._send(self._codec.encode(stamp, 0, step,
