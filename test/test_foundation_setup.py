@@ -60,3 +60,33 @@ def test_setup_second_run_changes_nothing():
                  "files up to date", "no check failed"):
         assert step in result.stdout, result.stdout
     assert took < SECOND_RUN_LIMIT_S, f"second ./setup.sh took {took:.1f} s\n{result.stdout}"
+
+
+def test_env_file_names_the_venv_for_ros2cli():
+    """`source .venv/dct_sim_env.sh` in a clean environment (no ROS sourced): the ament index
+    names the venv (what `ros2 run` needs, else "AMENT_PREFIX_PATH is not set or empty"), DDS
+    stays on this machine, and sourcing it twice adds nothing twice."""
+    if VENV.resolve() != (REPO / ".venv").resolve():
+        pytest.skip(f"tests run from {VENV}, not this repository's .venv")
+    env_file = VENV / "dct_sim_env.sh"
+    assert env_file.is_file(), "./setup.sh did not write .venv/dct_sim_env.sh"
+    script = (f'. "{env_file}"; . "{env_file}"; '
+              'printf "%s\\n" "$AMENT_PREFIX_PATH" "$ROS_AUTOMATIC_DISCOVERY_RANGE" "$PATH"; '
+              'python -c "from ament_index_python.packages import get_package_prefix as g; '
+              'print(g(\'dct_sim\')); print(g(\'dct_interfaces\'))"')
+    clean = {"HOME": os.environ.get("HOME", "/tmp"), "PATH": "/usr/bin:/bin",
+             "ROS_DOMAIN_ID": os.environ["ROS_DOMAIN_ID"]}
+    out = subprocess.run(["sh", "-c", script], env=clean, capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stdout + out.stderr
+    ament, discovery, path, dct_sim_prefix, iface_prefix = out.stdout.splitlines()
+    venv = str(VENV.resolve())
+    assert ament == venv and discovery == "LOCALHOST"
+    assert path.split(":") == [f"{venv}/bin", "/usr/bin", "/bin"]
+    assert Path(dct_sim_prefix).resolve() == Path(iface_prefix).resolve() == VENV.resolve()
+    kept = subprocess.run(["sh", "-c", f'. "{env_file}"; echo "$AMENT_PREFIX_PATH|'
+                                       '$ROS_AUTOMATIC_DISCOVERY_RANGE"'],
+                          env={**clean, "AMENT_PREFIX_PATH": "/opt/ros/kilted",
+                               "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"},
+                          capture_output=True, text=True, timeout=30)
+    assert kept.stdout.strip() == f"{venv}:/opt/ros/kilted|SUBNET"    # the user's own stay

@@ -28,6 +28,9 @@ Parameters (all optional):
                              for the next run.
 ``final_linger_s`` (double)  see ``after_final`` (default 1.0).
 ``join_period_s`` (double)   JOIN period while waiting (default 0.2).
+``config_file`` (string)     the run's scenario file (default: the paper's, as every node): loaded
+                             (a bad one: one line, exit 2) and named in every bag's metadata
+                             (``custom_data``: ``config_file``, ``config_sha256``).
 ``queue_depth`` (int)        depth of the recorder's own subscription queues (default 2000;
                              keep_last, reliable, the topic's durability). Deeper than the
                              publishers' 100 so that a pause of the recorder (chunk compression,

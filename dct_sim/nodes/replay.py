@@ -1,7 +1,7 @@
 """Replay a rosbag2 MCAP bag: the `replay` node and `dct-sim replay BAG`.
 
     dct-sim replay bags/run1 [--rate R] [--loop] [--topics T ...]
-    ros2 run dct_sim replay --ros-args -p bag_path:=bags/run1 -p rate:=0.1
+    ros2 run dct_sim replay --ros-args -p bag_path:=bags/run1 -p rate:=0.1 [-p config_file:=F]
 
 Every recorded message is published serialized (no decode/re-encode) on its original topic with
 its original type and the QoS it was recorded with (``offered_qos_profiles``; the project's
@@ -14,6 +14,10 @@ with ``--no-clock`` (``publish_clock:=false``) the recorded one is replayed as i
 Pacing: message i is published at wall time start + (log_i - log_0) / rate. ``--rate 0`` means
 as fast as possible; subscribers with keep_last 100 queues may then drop messages. Bags from
 other tools work when their types are importable here (same message packages installed).
+
+It logs (ROS logger) one line at the start, progress at most every ``PROGRESS_PERIOD_S`` (2 s)
+and one at the end. ``config_file`` (optional, the parameter every dct_sim node has) must load;
+a bag recorded with other values (its ``config_sha256``) gets a warning.
 """
 from __future__ import annotations
 
