@@ -203,6 +203,8 @@ class Recorder:
         why = (err.strerror or str(err)).lower()
         self.failed = why
         found = mark_cut_short(self.writer.path, why)
+        self.log_run_end(f"bag cut short ({why})", "exiting", error=True)
+        # the error line last: `dct-sim run` reads the recorder's last line for why it failed
         print(f"recorder: error: {why} writing {self.writer.path}; {describe(found)}",
               file=sys.stderr, flush=True)
         self.done = True
@@ -652,7 +654,7 @@ def main(argv: list[str] | None = None) -> int:
                 and rec.run_id not in rec.finished_runs
             rec.close_bag(cut_short=f"recorder stopped (SIGINT/SIGTERM) during run {rec.run_id}"
                           if open_run else rec.run_failed)
-            if open_run:
+            if open_run and rec.failed is None:
                 rec.log_run_end("stopped (SIGINT/SIGTERM)", "exiting", error=True)
             try:
                 rec.send(KIND_LEAVE)
