@@ -9,8 +9,7 @@
 #   6 dct_sim         pip install -e . (editable: new modules under dct_sim/ need no re-install)
 #   7 data files      share/ament_index marker, share/dct_sim/{package.xml,config/*.yaml} and the
 #                     lib/dct_sim/<node> wrappers that `ros2 run` looks for (pip's editable
-#                     install does not install setup.py's data_files, so this step does),
-#                     and .venv/dct_sim_env.sh (source it to use ros2cli: AMENT_PREFIX_PATH)
+#                     install does not install setup.py's data_files, so this step does)
 #   8 check           .venv/bin/dct-sim doctor
 #
 # Idempotent: steps 4-6 run only when their inputs changed (hashes in .venv/.dct_setup/), step 7
