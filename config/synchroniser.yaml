@@ -6,7 +6,7 @@ cone:
   cone_angle_rad: 0.1134        # alpha = 6.5 deg, standard cone angle (6-7 deg) avoiding self-locking
   half_generatrix_m: 0.005      # b: 10 mm cone face width
   friction_dynamic: 0.09        # f_C: brass/molybdenum lining in ATF, 0.08-0.12
-  friction_static: 0.11         # f_C,S: static a little above dynamic (stick-slip needs f_s > f_d)
+  friction_static: 0.11         # f_C,S: static a little above dynamic (the stick-slip does not depend on it: docs/VALIDATION.md "Stick-slip")
   oil_viscosity_pa_s: 0.008     # mu: ATF at ~80 C (about 9 cSt at 850 kg/m3)
   oil_film_neutral_m: 2.0e-4    # h with the sleeve in neutral: 0.2 mm ring-to-cone clearance
   oil_film_contact_m: 5.0e-6    # h when the film is squeezed at ring contact: ~ surface roughness, start of dry friction

@@ -356,5 +356,6 @@ def _check_consistency(scenario: ScenarioParams, records: dict, source: str) -> 
     expected = scenario.initial_wheel_speed_rad_s * overall_ratio_gear3(records["powertrain"])
     if abs(scenario.initial_engine_speed_rad_s - expected) > 0.005 * expected:
         raise ConfigError(source, "scenario.initial_engine_speed_rad_s", scenario.initial_engine_speed_rad_s,
-                          f"initial_wheel_speed_rad_s x the 3rd-gear overall ratio = {expected:.2f} rad/s "
-                          "(within 0.5 %), since 3rd gear is engaged")
+                          f"initial_wheel_speed_rad_s x the 3rd-gear overall ratio (powertrain "
+                          f"ratio_gear3 x ratio_final_drive1 = {expected / scenario.initial_wheel_speed_rad_s:.4g}) "
+                          f"= {expected:.2f} rad/s (within 0.5 %), since 3rd gear is engaged")

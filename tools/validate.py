@@ -2,6 +2,8 @@
 
     .venv/bin/python tools/validate.py            # writes docs/VALIDATION.md (about a minute)
     .venv/bin/python tools/validate.py --stdout   # print instead
+    .venv/bin/python tools/validate.py [--config FILE] --check   # only the checks: exit 1 if one
+                                                    # fails, 2 (one line) for a bad config
 
 Every number in the generated file comes from the runs this script makes; the co-simulation
 table (exchange steps, both engines) is appended by tools/cosim_error_table.py.
@@ -12,6 +14,7 @@ import argparse
 import dataclasses
 import io
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -21,12 +24,14 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from dct_sim.analysis import eigen  # noqa: E402
-from dct_sim.analysis.checks import damping_matches, validation_checks  # noqa: E402
+from dct_sim.analysis import measurements as ms  # noqa: E402
+from dct_sim.analysis.checks import MUTATIONS, damping_matches, validation_checks  # noqa: E402
+from dct_sim.analysis.measurements import WAVEFORM_EXCHANGE_S, with_steps  # noqa: E402
 from dct_sim.config import load_config  # noqa: E402
 from dct_sim.cosim import EVENT_KEYS, events, simulate  # noqa: E402
 from dct_sim.physics import plant as pl  # noqa: E402
 from dct_sim.physics import powertrain as pt  # noqa: E402
-from dct_sim.physics import synchroniser as sy  # noqa: E402
+from dct_sim.schema import ConfigError  # noqa: E402
 
 PEAK_KEYS = (("peak_sync_torque_nm", "sync torque (Nm)"),
              ("peak_indexing_torque_nm", "indexing torque (Nm)"),
@@ -64,10 +69,9 @@ def eigen_section(cfg, out, m):
                       f"{z * 100:.3f} | {z_paper:g} | {(z * 100 - z_paper) / z_paper * 100:+.0f} % | "
                       f"{'yes' if ok else 'no'} |\n")
         within = sum(e <= 0.10 for e in errors)
-        m[f"{state}_freq_within"], m[f"{state}_freq_median"] = within, float(np.median(errors))
-        m[f"{state}_damping_within"] = z_ok
         out.write(f"\n{within} of {len(errors)} modes within 10 %, median error "
                   f"{np.median(errors) * 100:.2f} %; {z_ok} of {len(errors)} damping ratios match.\n\n")
+    m.update(ms.eigen_measurements(cfg))
     out.write("The damping ratios are fitted (`tools/fit_damping.py`, docs/POWERTRAIN.md \"Damping\"). "
               "Open modes 6 and 7 and closed mode 7 cannot match index-wise: they are the axle and the "
               "flywheel-drum modes, which cross between the states in the paper (its axle mode at 229-231 Hz "
@@ -75,72 +79,14 @@ def eigen_section(cfg, out, m):
               "here (our axle mode is at 250.5 Hz with Table 1's K_AX and J_DIFF, above both).\n\n")
 
 
-#: exchange step of the run whose rows the waveform checks (torque balance, indexing spectrum)
-#: read: the default exchange step's rows (1 ms apart) cannot show the 1.8 kHz indexing line
-WAVEFORM_EXCHANGE_S = 1e-4
-
-
 def run_pair(cfg):
     return {name: simulate(cfg, name) for name in ("mean", "harmonic")}
 
 
-def dominant_frequency_hz(t, x, fmin=200.0):
-    """Strongest spectral line above fmin of a detrended, Hann-windowed signal (zero-padded)."""
-    from scipy import signal
-    x = signal.detrend(np.asarray(x, float), type="linear") * np.hanning(len(x))
-    n = 1 << int(math.ceil(math.log2(len(x) * 16)))
-    spec = np.abs(np.fft.rfft(x, n))
-    freq = np.fft.rfftfreq(n, t[1] - t[0])
-    band = freq >= fmin
-    return float(freq[band][np.argmax(spec[band])]), 1.0 / (t[-1] - t[0])
-
-
 def timeline_measurements(cfg, results, m):
-    """The numbers the timeline checks read (dct_sim.analysis.checks), from the two runs."""
-    sl, ch, cone = cfg.synchroniser.sleeve, cfg.synchroniser.chamfer, cfg.synchroniser.cone
-    hy = cfg.hydraulics
-    run = results["mean"]
-    e = events(run.series)
-    m["macro_step_s"] = run.macro_step_s
-    m["solenoid_on_s"] = e["solenoid_on_s"]
-    m["initial_displacement_s"] = e["ring_contact_s"] - e["solenoid_on_s"]
-    m["ring_release_s"] = e["ring_release_s"]
-    # the waveform measurements read the rows of a run exchanging every WAVEFORM_EXCHANGE_S
-    s = simulate(cfg, "mean", WAVEFORM_EXCHANGE_S).series
-    e = events(s)
-    blocking = (s["phase"] == pl.BLOCKING) & (s["time_s"] > e["ring_contact_s"] + 0.01)
-    m["blocking_sleeve_travel_m"] = float(np.ptp(s["sleeve_position_m"][blocking]))
-    m["ring_chamfer_depth_m"] = ch.ring_chamfer_depth_m
-    i_sync = int(np.flatnonzero(s["time_s"] >= e["sync_complete_s"])[0])
-    m["cone_before_nm"] = float(np.mean(s["cone_torque_nm"][i_sync - 20:i_sync - 5]))
-    m["chamfer_before_nm"] = float(np.mean(s["chamfer_torque_nm"][i_sync - 20:i_sync - 5]))
-    # rows k+1.. hold steps that started in unblocking
-    i_unb = int(np.flatnonzero(s["phase"] == pl.UNBLOCKING)[0])
-    rows = np.arange(i_unb + 1, i_unb + 11)
-    rows = rows[s["phase"][rows - 1] == pl.UNBLOCKING]
-    sign = 1.0 if s["slip_speed_rad_s"][np.flatnonzero(s["phase"] == pl.BLOCKING)[0]] >= 0 else -1.0
-    eq5 = [-sign * min(sy.chamfer_torque_nm(ch, f, v >= 0), sy.cone_friction_torque_nm(cone, f, static=True))
-           for f, v in zip(s["sleeve_force_n"][rows], s["sleeve_velocity_m_s"][rows])]
-    m["unblock_torque_nm"] = float(np.mean(s["sync_torque_nm"][rows]))
-    m["unblock_eq5_torque_nm"] = float(np.mean(eq5))
-    flank = np.flatnonzero(s["step_peak_engagement_torque_nm"] > 0)
-    i0 = int(np.flatnonzero(s["phase"] == pl.INDEXING)[0])
-    i1 = int(flank[0]) if flank.size else len(s)
-    t = s["time_s"][i0:i1]
-    gear = s[f"speed_{pt.DOF_NAMES_OPEN[pt.GEAR2]}_rad_s"][i0:i1]
-    m["indexing_freq_hz"], m["indexing_resolution_hz"] = dominant_frequency_hz(t, gear, fmin=300.0)
-    m["indexing_window_s"] = float(t[-1] - t[0])
-    m["stick_slip_mean"] = results["mean"].summary()["stick_slip_episodes"]
-    m["stick_slip_harmonic"] = results["harmonic"].summary()["stick_slip_episodes"]
-    f_max = math.pi * hy.piston_diameter_m ** 2 / 4 * (hy.supply_pressure_pa - hy.exhaust_pressure_pa)
-    excess = -math.inf
-    # the symmetric bound of the held force (coupling "derivative"; with the force table it
-    # holds only where the pressures impose it, docs/SYNCHRONISER.md, test_plant checks that)
-    for name in results:
-        s_held = simulate(cfg, name, coupling="derivative").series
-        bound = np.maximum(f_max, s_held["piston_force_n"][:-1])    # row k+1: step [t_k, t_k+1]
-        excess = max(excess, float(np.max(s_held["step_peak_piston_force_n"][1:] - bound)))
-    m["piston_force_excess_n"] = excess
+    """The numbers the timeline and stick-slip checks read (dct_sim.analysis.measurements)."""
+    m.update(ms.timeline_measurements(cfg, results["mean"]))
+    m.update(ms.stick_slip_measurements(results))
 
 
 def timeline_section(cfg, results, out):
@@ -193,16 +139,77 @@ def timeline_section(cfg, results, out):
 def checks_section(m, out):
     out.write("## Checks\n\n")
     out.write("Each check compares a computed number with the tolerance beside it "
-              "(`dct_sim/analysis/checks.py`; test/test_validation_checks.py shows each one fails "
-              "when its input is perturbed). The convergence checks compare the default steps with "
-              "every step halved (section 4).\n\n")
-    out.write("| check | ours | criterion | holds |\n|---|---|---|---|\n")
+              "(`dct_sim/analysis/checks.py`, measured by `dct_sim/analysis/measurements.py`); "
+              "`.venv/bin/python tools/validate.py --config FILE --check` runs them alone on any scenario "
+              "(exit 1 if one fails, 2 with one line for a configuration out of the model's range). The "
+              "convergence checks compare the default steps with every step halved (section 4).\n\n")
     checks = validation_checks(m)
-    for c in checks:
-        out.write(f"| {c.name} | {c.shown} | {c.criterion} | {'yes' if c.passed else 'NO'} |\n")
-    n_ok = sum(c.passed for c in checks)
-    out.write(f"\n{n_ok} of {len(checks)} checks hold.\n\n")
+    check_table(checks, out)
+    mutation_table(checks, out)
     return checks
+
+
+def mutation_table(checks, out):
+    """Each check with the mutation that must make it fail (test/test_check_mutations.py)."""
+    out.write("### The mutation that makes each check fail\n\n")
+    out.write("Each row is a configuration override (the keys of `dct-sim sweep --param`) under which the "
+              "check must fail; `.venv/bin/python -m pytest test/test_check_mutations.py` applies each one "
+              "and asserts that its check fails and that the shipped configuration passes every check "
+              "(there with the mean engine only in the convergence checks and 6 landing positions). "
+              "Results of that run:\n\n")
+    out.write("| check | mutation | overrides | result under the mutation |\n|---|---|---|---|\n")
+    base = load_config()
+    from dct_sim.study.point import configure
+    by_overrides = {}
+    for c in checks:
+        overrides, why = MUTATIONS[c.key]
+        by_overrides.setdefault(tuple(sorted(overrides.items())), (why, []))[1].append(c.key)
+    shown = {}
+    for overrides, (_why, keys) in by_overrides.items():
+        for r in ms.run_checks(configure(base, dict(overrides)), keys, engines=("mean",), landings=6):
+            shown[r.key] = f"{r.shown}: {'holds (MUTATION NOT CAUGHT)' if r.passed else 'fails'}"
+    for c in checks:
+        overrides, why = MUTATIONS[c.key]
+        keys = ", ".join(f"`{k}={v:g}`" for k, v in overrides.items())
+        out.write(f"| {c.key} | {why} | {keys} | {shown[c.key]} |\n")
+    out.write("\nDropped (issue 19): the piston-force bound (it restated the clamp in "
+              "`dct_sim/physics/plant.py`'s `_force`, which no configuration can break; test/test_plant.py "
+              "checks it) and eq. 5 in early unblocking (the plant computes the unblocking torque with "
+              "eq. 5 itself, so no configuration moved it beyond 2 %: a sleeve ten times heavier gave "
+              "-5.26 vs -5.19 Nm). The 50 ms actuation is now read from the chamber pressure of the "
+              "simulated series, not from the solenoid command.\n\n")
+
+
+def stick_slip_section(cfg, results, out):
+    """Issue 19: what produces the stick-slip, and whether f_s > f_d matters."""
+    from dct_sim.study.point import configure
+    cone = cfg.synchroniser.cone
+    key = "synchroniser.cone.friction_static"
+    out.write("### Stick-slip: what produces it, and whether f_s > f_d matters\n\n")
+    out.write("The cone sticks when the slip crosses zero; at once the blocking chamfers turn the ring back "
+              "(unblocking starts, eq. 5). A 'breakaway' is the ring falling back onto its index lug with the "
+              "cone slipping again, when the driveline's vibration reverses the slip faster than the chamfers "
+              "turn the ring; the cone then sticks again. The harmonic engine's second order (~58 Hz slip "
+              "ripple) makes that happen more often and over a longer span (Fig. 11), the mean engine's "
+              "ringing after the first stick once (Fig. 8). The static coefficient enters only through the "
+              "cone's static capacity, f_s F R_C / sin(alpha), against the chamfer torque: the blocking chamfer "
+              "torque (6.2 Nm) is below even the dynamic capacity (8.7 Nm), so the static limit is never reached "
+              "and f_s does not matter here. The runs that show it (`dct-sim sweep --param "
+              f"{key}={cone.friction_dynamic:g},{cone.friction_static:g},0.13 --out DIR`, or "
+              "`simulate` with the override, `stick_slip_section` in tools/validate.py):\n\n")
+    out.write("| f_s | engine | breakaways | first stick (ms) | first to last stick (ms) | ring release (ms) | "
+              "lockup (ms) |\n|---|---|---|---|---|---|---|\n")
+    for fs in (cone.friction_dynamic, cone.friction_static, 0.13):
+        c = configure(cfg, {key: fs})
+        for engine in ("mean", "harmonic"):
+            r = results[engine] if fs == cone.friction_static else simulate(c, engine)
+            sm, e = r.summary(), r.summary()["events"]
+            out.write(f"| {fs:g} | {engine} | {sm['stick_slip_episodes']} | {fmt_ms(e['sync_complete_s'])} | "
+                      f"{ms.stick_span_s(r.series) * 1e3:.2f} | {fmt_ms(e['ring_release_s'])} | "
+                      f"{fmt_ms(e['lockup_s'])} |\n")
+    out.write("\nSo the stick-slip check (Checks) is stated as the paper shows it, the harmonic engine holding "
+              "unblocking up more than the mean one, and the mutation that breaks it is the crank phase, not "
+              "f_s.\n\n")
 
 
 def engines_section(results, out):
@@ -349,11 +356,13 @@ def fitted_section(cfg, out):
               "calibrations (a parameter the paper does not give was chosen to reproduce them); the rest "
               "are predictions of parameters set from physics or Table 1 alone.\n\n")
     out.write("| paper figure | status | what was tuned (config/) | by |\n|---|---|---|---|\n")
-    out.write("| Table 2 frequencies, all 13 modes of both states | fitted | r3, r4, gamma_FD2, J_SH within Table 1's "
+    out.write("| Table 2 frequencies, all 13 modes of both states | fitted | r4, gamma_FD2, J_SH within Table 1's "
               "rounding, the K_C2/K_S2 placement (powertrain.yaml) | `tools/fit_powertrain.py`: trimmed least "
               "squares over the best 11 of 13 modes per state, so no mode is held out. Hold-out check "
               "(`tools/fit_powertrain.py --fit-states open`, docs/POWERTRAIN.md): fitted on the open state "
-              "only, the closed state's 13 modes as predictions are 11 within 10 %, median 0.49 % |\n")
+              "only, the closed state's 13 modes as predictions are 11 within 10 %, median 0.49 %. r3 is not "
+              "fixed by Table 2 (with gamma_FD1 = 4.55 / r3, 5 % off moves no mode by more than 1.2 %; it sits at "
+              "the top of its range, docs/POWERTRAIN.md) |\n")
     out.write("| Table 2 damping ratios (23 of 26 rows) | fitted | the eight damper coefficients except C_WC "
               "(powertrain.yaml) | `tools/fit_damping.py`; the 3 crossing rows (open 6, 7; closed 7) are "
               "left out and do not match |\n")
@@ -372,11 +381,6 @@ def fitted_section(cfg, out):
     out.write("| relative vibration levels (Fig. 12) | predicted | - | - |\n\n")
 
 
-def with_steps(cfg, sub_input, sub, hyd):
-    cfg = cfg.replace_scenario(plant_input_sub_step_s=sub_input, plant_max_sub_step_s=sub)
-    return dataclasses.replace(cfg, hydraulics=dataclasses.replace(cfg.hydraulics, sub_step_s=hyd))
-
-
 def convergence_section(cfg, out, m):
     out.write("## 4. Time-step convergence\n\n")
     out.write("Every internal step halved together (plant sub-step in quiet phases, plant sub-step, "
@@ -387,10 +391,7 @@ def convergence_section(cfg, out, m):
     base = (cfg.scenario.plant_input_sub_step_s, cfg.scenario.plant_max_sub_step_s, cfg.hydraulics.sub_step_s)
     levels = [tuple(v * f for v in base) for f in (2.0, 1.0, 0.5, 0.25)]
     keys = [k for k in EVENT_KEYS if k != "solenoid_on_s"]
-    worst = {"event_change": 0.0, "sync_peak_change": 0.0, "ring_force_peak_change": 0.0,
-             "hub_force_peak_change": 0.0, "piston_peak_change": 0.0}
-    peak_of = {"sync_peak_change": "peak_sync_torque_nm", "ring_force_peak_change": "peak_ring_contact_force_n",
-               "hub_force_peak_change": "peak_hub_contact_force_n", "piston_peak_change": "peak_piston_force_n"}
+    pairs = []
     for engine in ("mean", "harmonic"):
         sums = [simulate(with_steps(cfg, *lv), engine).summary() for lv in levels]
         ev = [sm["events"] for sm in sums]
@@ -417,16 +418,8 @@ def convergence_section(cfg, out, m):
                     cells.append(f"{v:.1f}")
             out.write(f"| {lv[0]:.3g} / {lv[1]:.3g} / {lv[2]:.3g} | " + " | ".join(cells) + " |\n")
         out.write("\n(events in ms; in brackets the change against the next finer row.)\n\n")
-        d, h = sums[1], sums[2]         # default and halved
-        for k in keys:
-            if d["events"][k] is None or h["events"][k] is None:
-                worst["event_change"] = math.inf
-            else:
-                worst["event_change"] = max(worst["event_change"],
-                                            abs(d["events"][k] - h["events"][k]) / h["events"][k])
-        for name, key in peak_of.items():
-            worst[name] = max(worst[name], abs(d[key] - h[key]) / abs(h[key]) if h[key] else math.inf)
-    m.update(worst)
+        pairs.append((sums[1], sums[2]))        # default and halved
+    m.update(ms.convergence_changes(pairs))
     engagement_conditioning(cfg, out, m, levels[1], levels[2])
 
 
@@ -505,13 +498,26 @@ def coupling_section(cfg, out):
     out.write("\n")
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--stdout", action="store_true", help="print instead of writing docs/VALIDATION.md")
-    ap.add_argument("--config", default=None, help="scenario file (default: the paper's)")
-    ap.add_argument("--check", action="store_true", help="exit 1 if a check does not hold")
-    args = ap.parse_args(argv)
-    cfg = load_config(args.config)
+def check_table(checks, out):
+    out.write("| check | ours | criterion | holds |\n|---|---|---|---|\n")
+    for c in checks:
+        out.write(f"| {c.name} | {c.shown} | {c.criterion} | {'yes' if c.passed else 'NO'} |\n")
+    out.write(f"\n{sum(c.passed for c in checks)} of {len(checks)} checks hold.\n\n")
+
+
+def checks_only(cfg):
+    """``--check``: the checks alone (only the runs they need), printed; 1 if one fails."""
+    checks = ms.run_checks(cfg)
+    out = io.StringIO()
+    check_table(checks, out)
+    print(out.getvalue(), end="")
+    failed = [c.key for c in checks if not c.passed]
+    if failed:
+        print("validate: " + ", ".join(failed) + ": NOT HOLDING", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def write_document(cfg, args):
     out = io.StringIO()
     out.write("# Validation against the paper\n\n")
     out.write("Generated by `.venv/bin/python tools/validate.py`; rerun it after any change to `config/` or "
@@ -522,6 +528,7 @@ def main(argv=None):
     timeline_measurements(cfg, results, m)
     timeline_section(cfg, results, out)
     engines_section(results, out)
+    stick_slip_section(cfg, results, out)
     # the vibration bands reach above 300 Hz: rows 1e-4 s apart (1 ms rows alias above 500 Hz)
     vibration_section(cfg, {n: simulate(cfg, n, WAVEFORM_EXCHANGE_S) for n in results}, out)
     crank_phase_section(cfg, out)
@@ -533,8 +540,8 @@ def main(argv=None):
     text = out.getvalue()
     marker = "## 2. Engagement timeline"
     text = text.replace(marker, checks_out.getvalue() + marker, 1)
-    if args.check and not all(c.passed for c in checks):
-        print("validate: " + "; ".join(c.name for c in checks if not c.passed) + ": NOT HOLDING",
+    if not all(c.passed for c in checks):
+        print("validate: " + ", ".join(c.key for c in checks if not c.passed) + ": NOT HOLDING",
               file=sys.stderr)
     if args.stdout:
         print(text)
@@ -545,7 +552,27 @@ def main(argv=None):
         tail = old[old.index(marker):] if marker in old else ""
         path.write_text(text + tail)
         print(f"wrote {path}")
-    return 1 if args.check and not all(c.passed for c in checks) else 0
+    return 0
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--stdout", action="store_true", help="print instead of writing docs/VALIDATION.md")
+    ap.add_argument("--config", default=None, help="scenario file (default: the paper's)")
+    ap.add_argument("--check", action="store_true",
+                    help="run only the checks (no document): exit 1 if one does not hold")
+    args = ap.parse_args(argv)
+    from dct_sim.rosenv import apply_dds_defaults
+    apply_dds_defaults(os.environ)
+    try:
+        cfg = load_config(args.config)
+        return checks_only(cfg) if args.check else write_document(cfg, args)
+    except ConfigError as err:                  # a parameter out of the model's range
+        print(f"validate: error: {err}", file=sys.stderr)
+        return 2
+    except FloatingPointError as err:           # the model failed numerically (names the quantity)
+        print(f"validate: numerical failure: {str(err).splitlines()[0]}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":
