@@ -49,7 +49,7 @@ c_propshaft_nm_s_rad: 0.29              # fitted by tools/fit_damping.py (Table 
 c_tyre_nm_s_rad: 4.6                    # fitted by tools/fit_damping.py (Table 1: 4.0); per tyre, 2 C_T in parallel with 2 K_T (the 34 Hz hub mode)
 #
 # Ratios (1): not in the paper; fitted by tools/fit_powertrain.py within typical DCT ranges
-ratio_gear3: 1.5                        # r3 = input/output shaft 1 speed; fitted (range 1.2-1.5; DCT 3rd gears are 1.3-1.6)
+ratio_gear3: 1.5                        # r3 = input/output shaft 1 speed; the fit runs to the top of its range 1.2-1.5 (DCT 3rd gears are 1.3-1.6): Table 2 does not fix it (docs/POWERTRAIN.md)
 ratio_gear4: 1.124                      # r4 = input/output shaft 2 speed; fitted (range 0.85-1.15); r4/r3 = 0.75
 ratio_final_drive1: 3.0333333333          # gamma_FD1 = 4.55 / r3: the scenario's 182/40 rad/s fixes the 3rd-gear overall ratio at 4.55
 ratio_final_drive2: 3.351               # gamma_FD2; fitted (range 3-4.5); 4th overall 3.77, a 3rd->4th step of 1.21

@@ -126,7 +126,7 @@ def validation_checks(m: dict, partial: bool = False) -> list[Check]:
 #: the modes each fitted parameter sets (dct_sim.analysis.measurements.FITTED_MODES)
 FITTED_MODE_LABELS = {
     "r4": "open mode 11 (1788 Hz, the freewheeling 4th-gear pair), set by r4 and the K_C2/K_S2 placement",
-    "fd2": "open mode 12 (1965 Hz) and closed mode 6 (225 Hz), set by gamma_FD2",
+    "fd2": "open mode 12 (1965 Hz) and closed mode 8 (325 Hz), set by gamma_FD2",
     "jsh": "modes 13-15 of both states (2970, 4085, 4801 Hz), set by J_SH",
 }
 

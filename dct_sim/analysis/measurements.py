@@ -31,7 +31,7 @@ PRESSURE_RISE_FRACTION = 0.5
 #: (docs/POWERTRAIN.md "What was fitted"); r3 sets none of them (see there)
 FITTED_MODES = {
     "r4": (("open", 11),),                         # the freewheeling 4th-gear pair, 1788 Hz
-    "fd2": (("open", 12), ("closed", 6)),
+    "fd2": (("open", 12), ("closed", 8)),
     "jsh": tuple((s, k) for s in ("open", "closed") for k in (13, 14, 15)),
 }
 
