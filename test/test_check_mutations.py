@@ -16,14 +16,7 @@ from dct_sim.study.point import configure
 CHEAP = {"engines": ("mean",), "landings": 6}
 
 
-def _by_mutation():
-    groups: dict = {}
-    for key, (overrides, why) in ck.MUTATIONS.items():
-        groups.setdefault(tuple(sorted(overrides.items())), (why, []))[1].append(key)
-    return groups
-
-
-MUTATION_GROUPS = _by_mutation()
+MUTATION_GROUPS = ck.mutation_groups()
 
 
 def test_every_check_has_a_mutation():

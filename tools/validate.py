@@ -25,7 +25,7 @@ sys.path.insert(0, str(ROOT))
 
 from dct_sim.analysis import eigen  # noqa: E402
 from dct_sim.analysis import measurements as ms  # noqa: E402
-from dct_sim.analysis.checks import MUTATIONS, damping_matches, validation_checks  # noqa: E402
+from dct_sim.analysis.checks import MUTATIONS, damping_matches, mutation_groups, validation_checks  # noqa: E402
 from dct_sim.analysis.measurements import WAVEFORM_EXCHANGE_S, with_steps  # noqa: E402
 from dct_sim.config import load_config  # noqa: E402
 from dct_sim.cosim import EVENT_KEYS, events, simulate  # noqa: E402
@@ -160,12 +160,8 @@ def mutation_table(checks, out):
     out.write("| check | mutation | overrides | result under the mutation |\n|---|---|---|---|\n")
     base = load_config()
     from dct_sim.study.point import configure
-    by_overrides = {}
-    for c in checks:
-        overrides, why = MUTATIONS[c.key]
-        by_overrides.setdefault(tuple(sorted(overrides.items())), (why, []))[1].append(c.key)
     shown = {}
-    for overrides, (_why, keys) in by_overrides.items():
+    for overrides, (_why, keys) in mutation_groups().items():
         for r in ms.run_checks(configure(base, dict(overrides)), keys, engines=("mean",), landings=6):
             shown[r.key] = f"{r.shown}: {'holds (MUTATION NOT CAUGHT)' if r.passed else 'fails'}"
     for c in checks:

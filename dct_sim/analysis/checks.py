@@ -174,3 +174,12 @@ def damping_matches(ours: float, paper_percent: float) -> bool:
     half_unit = 0.5 * 10.0 ** -decimals
     return abs(ours_pct - paper_percent) <= half_unit * (1 + 1e-9) or \
         abs(ours_pct - paper_percent) <= 0.30 * paper_percent
+
+
+def mutation_groups() -> dict:
+    """The checks of :data:`MUTATIONS` grouped by mutation (so each mutation is run once):
+    sorted overrides (tuple of items) -> (its description, [check keys])."""
+    groups: dict = {}
+    for key, (overrides, why) in MUTATIONS.items():
+        groups.setdefault(tuple(sorted(overrides.items())), (why, []))[1].append(key)
+    return groups
