@@ -11,8 +11,8 @@ parameters file (``--ros-args --params-file FILE``, a section per node name); ``
 applies to every node of the process, as with any ROS 2 container.
 
 The container ends when sim_clock's run is over and the recorder has closed its bag (or, without
-sim_clock, on SIGINT/SIGTERM); its exit code is sim_clock's (else the first non-zero of the
-others). A node that fails is named in one line and ends the container.
+sim_clock, on SIGINT/SIGTERM, exit 0 as each node on its own); its exit code is sim_clock's (else
+the first non-zero of the others). A node that fails is named in one line and ends the container.
 """
 from __future__ import annotations
 
@@ -108,14 +108,47 @@ def _wait(members: list[_Member], until: float | None, clock_done: bool) -> None
         waiting[0].thread.join(0.05)
 
 
+class _Signals:
+    """SIGINT raises KeyboardInterrupt and SIGTERM Terminated in the main thread (as sim_clock's
+    own_signals), except while the nodes are being built: then the signal waits until they are
+    (raised inside rclpy's constructors it left half-made objects). A mask is not enough here:
+    the DDS library's threads, started before, would take the signal for the main thread."""
+
+    def __init__(self):
+        self.building = True
+        self.pending: int | None = None
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._on_signal)
+
+    def _on_signal(self, signum, frame):
+        if self.building:
+            self.pending = self.pending or signum
+            return
+        self._raise(signum)
+
+    @staticmethod
+    def _raise(signum):
+        from dct_sim.nodes.common import Terminated
+        raise KeyboardInterrupt() if signum == signal.SIGINT else Terminated()
+
+    def built(self) -> None:
+        self.building = False
+        if self.pending is not None:
+            self._raise(self.pending)
+
+    @staticmethod
+    def ignore() -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
+
+
 def main(argv: list[str] | None = None) -> int:
     names, ros_argv = parse_args(list(sys.argv if argv is None else argv))
-    from dct_sim.nodes.common import Terminated, _on_sigterm, _sigint, report_crashes
+    from dct_sim.nodes.common import Terminated, report_crashes
     from dct_sim.rosenv import apply_dds_defaults
     apply_dds_defaults(os.environ)
     report_crashes()
-    signal.signal(signal.SIGTERM, _on_sigterm)
-    signal.signal(signal.SIGINT, _sigint)         # handled in Python, as sim_clock's own_signals
+    signals = _Signals()
     import rclpy
     from rclpy.signals import SignalHandlerOptions
     from dct_sim.nodes.recorder import setup_errors
@@ -129,27 +162,25 @@ def main(argv: list[str] | None = None) -> int:
     context = rclpy.get_default_context()
     members: list[_Member] = []
     code = 0
-    held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
     try:
         try:
             members = _construct(names)
         except (ConfigError, *setup_errors()) as err:
             print(f"container: error: {err}", file=sys.stderr, flush=True)
             return 2
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, held)
         clock = next((m for m in members if m.name == "sim_clock"), None)
-        for m in members:
-            if m is not clock:
-                m.start(context)
         try:
+            signals.built()
+            for m in members:
+                if m is not clock:
+                    m.start(context)
             if clock is not None:
                 clock.spin(context)                   # SIGINT/SIGTERM: it stops the run
                 _wait(members, time.monotonic() + RECORDER_CLOSE_S, clock_done=True)
             else:
                 _wait(members, None, clock_done=False)
         except (KeyboardInterrupt, Terminated):
-            code = 130
+            code = 0              # as the nodes on their own: SIGINT/SIGTERM ends them cleanly
         failed = next((m for m in members if m.error), None)
         if failed is not None:
             print(f"container: {failed.name} failed: {failed.error}", file=sys.stderr, flush=True)
@@ -159,8 +190,7 @@ def main(argv: list[str] | None = None) -> int:
         elif code == 0:
             code = next((m.code for m in members if m.code), 0) or 0
     finally:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        signals.ignore()
         _stop(members)
         try:
             rclpy.try_shutdown()
