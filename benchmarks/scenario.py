@@ -3,6 +3,7 @@ against the monolithic master (`dct_sim.cosim.simulate`), in the same run, same 
 
     .venv/bin/python benchmarks/scenario.py [--engine mean|harmonic] [--exchange-step S]
                                             [--runs 3] [--vs OTHER/.venv/bin/dct-sim]
+                                            [--modes separate,compose]
 
 Per run it prints the monolith's wall time, the distributed run's lockstep part (what `dct-sim
 run` reports as wall_time_s: START to DONE), its real-time factor (simulated / wall time), the
@@ -10,6 +11,10 @@ ratio to the monolith, and the whole command's wall time; then the medians again
 (issue 9): real-time factor >= 1, at most 2x the monolith, whole command <= 4 s.
 ``--vs``: another installation's `dct-sim` (e.g. a checkout of the version before a change)
 run alternately with this one at its own default step, the ratio printed per pair.
+``--modes separate,compose``: each round runs `dct-sim run` once per mode, in turn (separate:
+every node its own process; compose: `--compose`, every node in one process), and the medians
+are printed per mode against issue 17's targets (lockstep real-time factor >= 1.5 separate,
+>= 3 composed; whole command <= 3 s).
 """
 from __future__ import annotations
 
@@ -57,7 +62,11 @@ def main() -> int:
                     help="passed to dct-sim run (default: its own default, exec)")
     ap.add_argument("--vs", default=None, metavar="DCT_SIM",
                     help="another dct-sim executable to run alternately (its own defaults)")
+    ap.add_argument("--modes", default=None, metavar="LIST",
+                    help="comma-separated: separate, compose (one run of each per round, in turn)")
     args = ap.parse_args()
+    if args.modes:
+        return compare_modes(args)
     from dct_sim.config import load_config
     from dct_sim.cosim import simulate
     config = load_config()
@@ -95,6 +104,54 @@ def main() -> int:
           f"<= 2: {'met' if med(ratio) <= 2 else 'NOT met'}), whole command {med(whole):.2f} s "
           f"(target <= 4 s: {'met' if med(whole) <= 4 else 'NOT met'})"
           + (f"; whole command other/this {med(vs_ratio):.2f}" if vs_ratio else ""))
+    return 0
+
+
+MODE_ARGS = {"separate": [], "compose": ["--compose"]}
+MODE_TARGET_RTF = {"separate": 1.5, "compose": 3.0}
+
+
+def compare_modes(args) -> int:
+    modes = [m.strip() for m in args.modes.split(",") if m.strip()]
+    bad = [m for m in modes if m not in MODE_ARGS]
+    if bad or not modes:
+        print(f"scenario.py: --modes {args.modes}: expected a list of "
+              f"{', '.join(MODE_ARGS)}", file=sys.stderr)
+        return 2
+    from dct_sim.config import load_config
+    from dct_sim.cosim import simulate
+    config = load_config()
+    h = args.step or config.scenario.exchange_step_s
+    dct_sim = str(Path(sys.executable).parent / "dct-sim")
+    mono = simulate(config, args.engine, h)
+    steps, sim_s = len(mono.series), float(mono.series["time_s"][-1])
+    ref = json.loads(json.dumps({k: v for k, v in mono.summary().items() if k != "wall_time_s"}))
+    print(f"scenario benchmark: engine {args.engine}, exchange step {h:g} s ({steps} steps, "
+          f"{sim_s * 1e3:.1f} ms), modes {', '.join(modes)} in turn, {os.cpu_count()} CPUs, "
+          f"load average {os.getloadavg()[0]:.2f}; monolith {mono.wall_time_s:.3f} s", flush=True)
+    got: dict = {m: {"rtf": [], "whole": []} for m in modes}
+    for i in range(args.runs):
+        for m in modes:
+            total, dist = run_command(dct_sim, args.engine,
+                                      ["--exchange-step", repr(h), *MODE_ARGS[m]])
+            same = {k: v for k, v in dist.items() if k not in ("wall_time_s", "tcu")} == ref
+            got[m]["rtf"].append(sim_s / dist["wall_time_s"])
+            got[m]["whole"].append(total)
+            print(f"round {i + 1} {m:8s}: lockstep {dist['wall_time_s']:.3f} s (real-time "
+                  f"factor {got[m]['rtf'][-1]:.2f}, {steps / dist['wall_time_s']:.0f} steps/s); "
+                  f"whole command {total:.2f} s; summary equal to the monolith: {same}",
+                  flush=True)
+    med = statistics.median
+    for m in modes:
+        r, w = med(got[m]["rtf"]), med(got[m]["whole"])
+        print(f"median {m:8s}: real-time factor {r:.2f} (min {min(got[m]['rtf']):.2f}, max "
+              f"{max(got[m]['rtf']):.2f}; target >= {MODE_TARGET_RTF[m]:g}: "
+              f"{'met' if r >= MODE_TARGET_RTF[m] else 'NOT met'}), whole command {w:.2f} s "
+              f"(target <= 3 s: {'met' if w <= 3 else 'NOT met'})")
+    if len(modes) > 1:
+        a, b = modes[0], modes[1]
+        print(f"{b} / {a}: real-time factor x{med(got[b]['rtf']) / med(got[a]['rtf']):.2f}, "
+              f"whole command x{med(got[b]['whole']) / med(got[a]['whole']):.2f}")
     return 0
 
 

@@ -44,6 +44,8 @@ class ActuatorNode(LockstepNode):
         self._codec = codec(ActuatorOutput)
         self.latest_command = None               # (stamp_ns, run_id, step, *fields), run_id 0
         self.reset()
+        from dct_sim.physics import warm    # the kernels now, not in the run's first step
+        warm.load_actuator(self.model, self.config.scenario.exchange_step_s)
 
     def reset(self) -> None:
         self.state = None

@@ -35,6 +35,8 @@ class EngineNode(LockstepNode):
         self._send = self.add_output(EngineOutput, ENGINE_OUTPUT)
         self._codec = codec(EngineOutput)
         self.reset()
+        from dct_sim.physics import warm    # the kernels now, not in the run's first step
+        warm.load_engine(self.model, 200.0, self.throttle, sc.exchange_step_s)
 
     def reset(self) -> None:
         self.state = self.model.initial()

@@ -72,6 +72,8 @@ class PlantNode(LockstepNode):
         self._codec = codec(PlantState)
         self.model = self._plant(self.config.scenario.exchange_step_s)   # built now, not at start
         self.reset()
+        from dct_sim.physics import warm    # the kernels now, not in the run's first step
+        warm.load_plant(self.model, self.config.scenario.exchange_step_s)
 
     def _plant(self, h: float):
         """The plant for exchange step h (cached), built as the monolith builds it."""

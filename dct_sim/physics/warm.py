@@ -12,6 +12,27 @@ import sys
 import time
 
 
+def load_engine(engine, speed_rad_s: float, throttle: float, dt: float) -> None:
+    """Load an engine model's kernels now (one step from its initial state, result dropped), so
+    that a node's first step of a run does not pay it."""
+    from dct_sim.physics.engine import EngineInputs
+    engine.step(engine.initial(), EngineInputs(speed_rad_s, 0.0, throttle), dt)
+
+
+def load_actuator(actuator, dt: float) -> None:
+    """The same for the actuator: two steps, the second with the sleeve moving (force table)."""
+    from dct_sim.physics.hydraulics import ActuatorInputs
+    state, _ = actuator.step(actuator.initial(), ActuatorInputs(0.0, 0.0, True, False), dt)
+    actuator.step(state, ActuatorInputs(dt, 1e-6, True, False), dt)
+
+
+def load_plant(plant, dt: float) -> None:
+    """The same for the plant: one step from its initial state with a force table."""
+    from dct_sim.physics.plant import PlantInputs
+    state, out = plant.initial()
+    plant.step(state, PlantInputs(0.0, 0.0, force_table_step_s=dt, force_table_n=(0.0, 0.0)), dt)
+
+
 def warm() -> list[str]:
     """Run both engines once; the names of the kernels that now hold machine code."""
     from dct_sim.config import load_config
