@@ -7,7 +7,7 @@
 #   4 wheels          pip install -r requirements.txt (the one place versions are pinned)
 #   5 dct_interfaces  CMake build of dct_interfaces/ into build/dct_interfaces, installed into .venv
 #   6 dct_sim         pip install -e . (editable: new modules under dct_sim/ need no re-install),
-#                     byte-compile, and compile the physics core into numba's cache
+#                     byte-compile, and compile the physics core (numba, ahead of time)
 #   7 data files      share/ament_index marker, share/dct_sim/{package.xml,config/*.yaml} and the
 #                     lib/dct_sim/<node> wrappers that `ros2 run` looks for (pip's editable
 #                     install does not install setup.py's data_files, so this step does)
@@ -204,10 +204,12 @@ fi
 # the editable install has no .pyc, and where PYTHONDONTWRITEBYTECODE is set (as on this
 # machine) every node process would compile its ~30 modules from source at each start.
 "$VPY" -m compileall -q -j 0 dct_sim || fail "python -m compileall dct_sim failed (a syntax error above?)" ""
-# The compiled physics core (numba): machine code into dct_sim/physics/__pycache__, once, so
-# that no node pays the compilation; with the cache current this only loads it.
-run kernels "compiling the physics core (python -m dct_sim.physics.warm)" "$VPY" -m dct_sim.physics.warm
+# The compiled physics core (numba): ahead of time into dct_sim/physics/_compiled (redone only
+# when the kernels' sources change), then checked by a run of both engines.
+run kernels "compiling the physics core (python -m dct_sim.physics.aot)" "$VPY" -m dct_sim.physics.aot
 say "      $(tail -n 1 "$LOGS/kernels.log")"
+run kernels-check "checking the physics core (python -m dct_sim.physics.warm)" "$VPY" -m dct_sim.physics.warm
+say "      $(tail -n 1 "$LOGS/kernels-check.log")"
 
 # ---------------------------------------------------------------------------------------------
 begin "data files"

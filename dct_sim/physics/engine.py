@@ -212,7 +212,7 @@ TABLE_SPEED_MARGIN = 0.5
 TABLE_MARGIN_STEPS = 2
 
 
-@kernel
+@kernel("f8(f8, f8, f8[::1], f8)")
 def interpolate(start, step, table, x):
     """Linear interpolation of the array ``table`` (values at start + i*step) at ``x``, clamped
     to its ends (compiled: the plant's sub-step loop calls it)."""
@@ -334,7 +334,7 @@ def wiebe_rate(combustion_start_deg, combustion_duration_deg, efficiency, form, 
             / math.radians(combustion_duration_deg))
 
 
-@kernel
+@kernel("void(f8, f8, f8, f8, f8, f8[::1], i8, i8, f8, i8, f8[::1], f8[::1])")
 def _closed_cycle(r, l, area, v_c, n, wiebe, k0, k1, step_deg, n_sub, p_m, p_q):
     """The closed part of one cylinder's cycle (IVC at table index k0 to EVO at k1), RK4 with
     ``n_sub`` steps per table step, into ``p_m`` (unit intake pressure) and ``p_q`` (unit heat);
@@ -398,7 +398,7 @@ def _unit_pressures(params: HarmonicParams, step_deg: float, n_steps: int):
     return p_m, p_q
 
 
-@kernel
+@kernel("f8(f8[:, ::1], f8, f8, f8, f8, f8)")
 def _torque_at(rows, x, p_ivc, q, speed_rad_s, friction):
     """The harmonic torque at table coordinate x (crank angle / table step, wrapped), linear
     between the nodes of ``rows`` (motored, heat, base, inertia)."""
@@ -415,7 +415,7 @@ def _torque_at(rows, x, p_ivc, q, speed_rad_s, friction):
     return p_ivc * m + q * h + b + speed_rad_s * speed_rad_s * i - friction
 
 
-@kernel
+@kernel("f8[::1](f8[:, ::1], i8, i8, f8, f8, f8, f8)")
 def _torque_at_nodes(rows, k0, k1, p_ivc, q, speed_rad_s, friction):
     """The harmonic torque at the table nodes k0..k1 (continued periodically)."""
     n = rows.shape[1]

@@ -95,7 +95,7 @@ _C_AREA, _C_DEAD, _C_BETA, _C_PE, _C_KO, _C_KL, _C_PT2, _C_SUB, _C_XMAX = range(
 _F_FAILED, _F_P, _F_DP, _F_SRC, _F_VOL, _F_DVDT = range(6)
 
 
-@kernel
+@kernel("UniTuple(f8, 2)(f8, f8, f8)")
 def flow(k, dp, pt2):
     """Regularised orifice flow k*dp/(dp^2+pt^2)^(1/4) and its derivative d/d(dp)."""
     s = dp * dp + pt2
@@ -131,7 +131,7 @@ def chamber_pressure(p_old, p_src, volume_m3, dvdt, h, beta, p_exh, ko, kl, pt2)
     return p, dp, False
 
 
-@kernel
+@kernel("f8(f8, f8, f8, f8, f8, f8[::1], f8[::1])")
 def _chamber(p_old, p_src, volume_m3, dvdt, h, c, fail):
     """chamber_pressure with the constants of ``c``; a failure is written to ``fail``."""
     p, dp, ok = chamber_pressure(p_old, p_src, volume_m3, dvdt, h, c[_C_BETA], c[_C_PE],
@@ -142,7 +142,7 @@ def _chamber(p_old, p_src, volume_m3, dvdt, h, c, fail):
     return p
 
 
-@kernel
+@kernel("b1(f8, f8, f8, f8, f8[::1])")
 def settled(p, p_src, h, dvdt, c):
     """Would the pressure move by less than 100 Pa over h (chamber volume changing at dvdt)?"""
     q = flow(c[_C_KO], p_src - p, c[_C_PT2])[0] - flow(c[_C_KL], p - c[_C_PE], c[_C_PT2])[0]
@@ -187,7 +187,9 @@ def position_on_path(path, t):
     return min(max(x_a + b * (t - t_a), 0.0), x_max)
 
 
-@kernel
+@kernel(
+    'Tuple((f8, f8, b1, b1, f8, i8))(f8, f8, f8, f8, f8[::1], b1, b1, f8, f8[:, ::1], '
+    'i8, f8[::1], f8[::1])')
 def through_switchings(p1, p2, t, t_to, path, engage, release, supply, pending, i_pend, c, fail):
     """Integrate the chambers from t to t_to along ``path``, splitting the interval at every
     solenoid switching that falls due (rows i_pend.. of ``pending``: t_effective, engage,
@@ -206,7 +208,9 @@ def through_switchings(p1, p2, t, t_to, path, engage, release, supply, pending, 
             return p1, p2, engage, release, supply, i_pend
 
 
-@kernel
+@kernel(
+    'Tuple((f8, f8[::1]))(f8, f8, f8, f8, f8, b1, b1, f8, f8[:, ::1], f8, f8[::1], '
+    'f8[::1])')
 def force_table(t0, x0, v, p1, p2, engage, release, supply, pending, horizon_s, c, fail):
     """The piston forces at t0 + i*step, i = 0..n (``Actuator.force_table``), into a new array;
     returns (step, forces). Each interval is one through_switchings(t, t_i); without a

@@ -73,7 +73,7 @@ def _viscous(c, x):
     return sy.viscous_coefficient(c[P_MU], c[P_CONE_R], c[P_HALF_GEN], film)
 
 
-@kernel
+@kernel("f8(f8[:, ::1], f8[:, ::1], f8, f8, f8[::1], f8[::1], f8, f8)")
 def sticking_torque(k_gs, c_gs, jg2, js2, q, w, u_g2, u_s2):
     """Torque the cone must put on gear2 to keep it moving with sync2 (T_ST); k_gs, c_gs: the
     gear2 and sync2 rows of K and C."""
@@ -115,7 +115,10 @@ def _vehicle(c, w_vehicle):
                              c[P_AREA], c[P_CD], c[P_CT], w_vehicle)
 
 
-@kernel
+@kernel(
+    'void(f8[::1], f8[::1], i8[::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], '
+    'f8[::1], f8[:, ::1], f8[:, ::1], f8, f8, i8, b1, b1, i8, f8, f8, f8, f8, f8, i8, '
+    'f8, f8, f8, f8[::1], f8, f8[::1], f8, f8, f8, f8, f8[::1], i8[::1], f8[::1])')
 def advance(c, X, keep, pg_open, pg_red, pg_dog, tt, kd_r, k_gs, c_gs,
             x, v, phase, stuck, locked, s, rel_ref, hub_off, d_off,
             t0, dt, n_sub,

@@ -130,18 +130,18 @@ class SynchroniserParams:
 
 # --- eq. 4: cone clutch -------------------------------------------------------------------
 
-@kernel
+@kernel("f8(f8, f8, f8, f8)")
 def viscous_coefficient(viscosity_pa_s, mean_radius_m, half_generatrix_m, film_m):
     return 4.0 * math.pi * viscosity_pa_s * mean_radius_m ** 3.0 * half_generatrix_m / film_m
 
 
-@kernel
+@kernel("f8(f8, f8, f8, f8)")
 def film_thickness(film_neutral_m, film_contact_m, sleeve_position_m, ring_contact_position_m):
     f = min(max(sleeve_position_m / ring_contact_position_m, 0.0), 1.0)
     return film_neutral_m + f * (film_contact_m - film_neutral_m)
 
 
-@kernel
+@kernel("f8(f8, f8, f8, f8)")
 def cone_friction(friction, axial_force_n, mean_radius_m, cone_angle_rad):
     return friction * max(axial_force_n, 0.0) * mean_radius_m / math.sin(cone_angle_rad)
 
@@ -167,7 +167,7 @@ def cone_friction_torque_nm(cone: ConeParams, axial_force_n: float, static: bool
 
 # --- eq. 5: chamfers ----------------------------------------------------------------------
 
-@kernel
+@kernel("f8(f8, f8, f8, f8, b1)")
 def chamfer_torque(pitch_radius_m, chamfer_angle_rad, friction, axial_force_n, sleeve_forward):
     t, f = math.tan(chamfer_angle_rad), friction
     F = max(axial_force_n, 0.0)
@@ -204,7 +204,7 @@ def chamfer_travel_per_rad_m(chamfer: ChamferParams) -> float:
 
 # --- eqs. 6 and 7: sleeve resistances ------------------------------------------------------
 
-@kernel
+@kernel("f8(f8, f8, f8, f8, f8)")
 def detent_force(preload_n, peak_force_n, peak_position_m, travel_m, x):
     if x < 0.0 or x >= travel_m:
         return 0.0
@@ -213,7 +213,7 @@ def detent_force(preload_n, peak_force_n, peak_position_m, travel_m, x):
     return peak_force_n * (travel_m - x) / (travel_m - peak_position_m)
 
 
-@kernel
+@kernel("f8(f8, f8, f8)")
 def seal_drag(coulomb_n, viscous_n_s_m, velocity_m_s):
     if velocity_m_s == 0.0:
         return 0.0
@@ -226,12 +226,12 @@ def unit_ramp(r):
     return 1.0 if r > 1.0 else -1.0 if r < -1.0 else r
 
 
-@kernel
+@kernel("f8(f8, f8, f8, f8)")
 def seal_drag_regularised(coulomb_n, viscous_n_s_m, velocity_m_s, v_reg_m_s):
     return coulomb_n * unit_ramp(velocity_m_s / v_reg_m_s) + viscous_n_s_m * velocity_m_s
 
 
-@kernel
+@kernel("f8(f8, f8, f8)")
 def ring_slide_friction(ring_slide_friction_coefficient, ring_torque_nm, pitch_radius_m):
     return ring_slide_friction_coefficient * abs(ring_torque_nm) / pitch_radius_m
 
@@ -265,7 +265,7 @@ def seal_drag_regularised_n(sleeve: SleeveParams, velocity_m_s: float, v_reg_m_s
                                  float(velocity_m_s), float(v_reg_m_s))
 
 
-@kernel
+@kernel("f8(f8, f8, f8, f8)")
 def penalty_force_n(stiffness, damping, penetration, rate):
     """Compressive spring-damper contact force (>= 0): zero when apart, never pulling."""
     if penetration <= 0.0:

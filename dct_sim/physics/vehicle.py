@@ -35,7 +35,7 @@ def vehicle_speed_m_s(params: VehicleParams, wheel_speed_rad_s: float) -> float:
     return wheel_speed_rad_s * params.wheel_radius_m
 
 
-@kernel
+@kernel("f8(f8, f8, f8, f8, f8, f8, f8, f8, f8)")
 def resistance_torque(wheel_radius_m, road_grade_rad, mass_kg, gravity_m_s2, air_density_kg_m3,
                       frontal_area_m2, drag_coefficient, rolling_resistance_coefficient,
                       wheel_speed_rad_s):

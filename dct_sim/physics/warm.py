@@ -1,9 +1,10 @@
-"""Compile the physics core once, into numba's on-disk cache: ``python -m dct_sim.physics.warm``.
+"""Check the physics core and load it: ``python -m dct_sim.physics.warm``; and the loaders
+the nodes call while they are built.
 
-./setup.sh runs it, so that no node or run pays the compilation (tens of seconds on 2 cores);
-with the cache current it takes about a second. It runs the monolith of the paper scenario for
-both engines, which calls every kernel with the argument types the nodes use (their Python
-entry points cast every argument). Prints one line: what was compiled or loaded, and the time.
+./setup.sh runs it after ``python -m dct_sim.physics.aot``: it runs the monolith of the paper
+scenario for both engines, which calls every kernel the way the nodes do, and says how each was
+compiled (ahead of time; or, where that module is missing or stale, just in time into numba's
+on-disk cache, so that no node pays a compilation). Prints one line.
 """
 from __future__ import annotations
 
@@ -33,29 +34,26 @@ def load_plant(plant, dt: float) -> None:
     plant.step(state, PlantInputs(0.0, 0.0, force_table_step_s=dt, force_table_n=(0.0, 0.0)), dt)
 
 
-def warm() -> list[str]:
-    """Run both engines once; the names of the kernels that now hold machine code."""
+def warm() -> dict[str, str]:
+    """Run both engines once; {kernel: "aot" | "jit"} of the kernels Python called."""
     from dct_sim.config import load_config
     from dct_sim.cosim import simulate
-    from dct_sim.physics import engine, hydraulics, plant_core, synchroniser, vehicle
+    from dct_sim.physics import jit
     cfg = load_config(None)
     for model in ("mean", "harmonic"):
         simulate(cfg, model)
-    kernels = []
-    for module in (plant_core, hydraulics, synchroniser, vehicle, engine):
-        for name, obj in vars(module).items():
-            if getattr(obj, "signatures", None) and getattr(obj, "__module__", "") == module.__name__:
-                kernels.append(f"{module.__name__.rsplit('.', 1)[1]}.{name}")
-    return kernels
+    return {k.export_name: k.compiled_by for k in jit.KERNELS if k.compiled_by}
 
 
 def main(argv=None) -> int:
     argparse.ArgumentParser(prog="python -m dct_sim.physics.warm",
                             description=__doc__.split("\n\n")[0]).parse_args(argv)
     t0 = time.perf_counter()
-    kernels = warm()
-    print(f"physics core: {len(kernels)} kernels compiled or loaded from the cache in "
-          f"{time.perf_counter() - t0:.1f} s")
+    how = warm()
+    jit = sorted(k for k, v in how.items() if v == "jit")
+    print(f"physics core: {len(how)} kernels called, {len(how) - len(jit)} ahead of time"
+          + (f", {len(jit)} just in time ({', '.join(jit)})" if jit else "")
+          + f", in {time.perf_counter() - t0:.1f} s")
     return 0
 
 
