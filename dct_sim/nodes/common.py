@@ -103,11 +103,14 @@ class Spinner:
     (ticks, statuses, /clock) and the context are looked at on a full wake-up and at least every
     :data:`CONTROL_SWEEP_S` while hot (each empty take costs a few microseconds)."""
 
-    def __init__(self, node):
+    def __init__(self, node, group: list | None = None):
+        """``group``: nodes of one context whose entities this spinner waits on together
+        (default: ``node`` alone)."""
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
         from rclpy.signals import SignalHandlerGuardCondition
         self._rclpy = _rclpy
         self.node = node
+        self.group = list(group) if group else [node]
         self.context = node.context
         self._gc = SignalHandlerGuardCondition(node.context)
         self._gc_handle = self._gc.handle
@@ -130,8 +133,8 @@ class Spinner:
 
     def refresh(self) -> None:
         """Re-read the node's entities (call after creating or destroying one)."""
-        subs = list(self.node.subscriptions)
-        srvs = list(self.node.services)
+        subs = [sub for n in self.group for sub in n.subscriptions]
+        srvs = [srv for n in self.group for srv in n.services]
         self._subs = [self._entry(s) for s in subs]
         self._sub_handles = [s.handle for s in subs]
         self._srvs = srvs
@@ -862,13 +865,11 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         return False
 
     def spin(self) -> int:
-        self._spinner = spinner = Spinner(self)
+        spinner = Spinner(self)
         hot = [s for s in self.subscriptions if getattr(s, "hot", False)]
         spinner.set_hot(hot, self.step_subscriptions())
         spin_once = spinner.spin_once
-        self._beat()
-        self._heartbeat.start()
-        announce.ready(self, self.role)
+        self._begin_spin(spinner)
         try:
             while True:
                 if self._master_lost is not None:
@@ -877,9 +878,38 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
                     continue
                 spin_once(IDLE_WAIT_S)
         finally:
-            self._heartbeat.stop()
-            self.leave()
+            self._end_spin()
             spinner.destroy()
+
+    def _begin_spin(self, spinner) -> None:
+        self._spinner = spinner
+        self._beat()
+        self._heartbeat.start()
+        announce.ready(self, self.role)
+
+    def _end_spin(self) -> None:
+        self._heartbeat.stop()
+        self.leave()
+
+
+def spin_together(nodes: list) -> None:
+    """Several LockstepNodes of one process (a container) on one thread and one wait set:
+    a message one of them publishes is taken by the next on the same thread, with no thread
+    switch. Full waits only (the hot set of :class:`Spinner` is per node). Ends, like
+    ``LockstepNode.spin``, by an exception (stop_spinning, shutdown)."""
+    spinner = Spinner(nodes[0], nodes)
+    for node in nodes:
+        node._begin_spin(spinner)
+    try:
+        while True:
+            for node in nodes:
+                if node._master_lost is not None:
+                    node._abandon_if_master_lost()
+            spinner.spin_once(IDLE_WAIT_S)
+    finally:
+        for node in nodes:
+            node._end_spin()
+        spinner.destroy()
 
 
 def _same_fields(a, b) -> bool:

@@ -56,6 +56,29 @@ def parse_args(argv: list[str]) -> tuple[list[str], list[str]]:
     return names, [argv[0]] + ros
 
 
+def _stopping() -> bool:
+    from dct_sim.nodes.common import stopping
+    return stopping()
+
+
+class _Group:
+    """The lockstep participants of the container, spun together on one thread
+    (common.spin_together): it stands in for them as one member."""
+
+    def __init__(self, members: list):
+        self.members = members
+        self.name = "+".join(m.name for m in members)
+
+    def spin(self) -> int:
+        from dct_sim.nodes.common import spin_together
+        spin_together([m.node for m in self.members])
+        return 0
+
+    def destroy_node(self) -> None:
+        for m in self.members:
+            m.node.destroy_node()
+
+
 class _Member:
     """One node of the container and the thread that spins it."""
 
@@ -73,9 +96,13 @@ class _Member:
         except (ExternalShutdownException, KeyboardInterrupt, Terminated):
             self.code = getattr(self.node, "interrupted_code", 0)
         except Exception as err:  # noqa: BLE001 - named in one line, and the container ends
-            if context.ok():
+            if context.ok() and not _stopping():
                 self.error = f"{type(err).__name__}: {err}"
                 self.code = 1
+                print(f"container: {self.name} failed: {self.error}", file=sys.stderr,
+                      flush=True)
+                if threading.current_thread() is not threading.main_thread():
+                    os.kill(os.getpid(), signal.SIGTERM)   # sim_clock, in the main thread, stops
             else:                 # the context was shut down under it: the container is ending
                 self.code = 0
 
@@ -89,10 +116,19 @@ class _Member:
 
 
 def _construct(names: list[str]) -> list[_Member]:
-    members = []
+    """The nodes, built in order; the lockstep participants among them become one member
+    spun on one thread (sim_clock, the recorder and a free-running TCU keep their own)."""
+    from dct_sim.nodes.common import LockstepNode
+    members, together = [], []
     for name in names:
         module, cls = COMPOSABLE[name]
-        members.append(_Member(name, getattr(importlib.import_module(module), cls)()))
+        node = getattr(importlib.import_module(module), cls)()
+        if isinstance(node, LockstepNode) and getattr(node, "lockstep", True):
+            together.append(_Member(name, node))
+        else:
+            members.append(_Member(name, node))
+    if together:
+        members.insert(0, _Member("+".join(m.name for m in together), _Group(together)))
     return members
 
 
@@ -181,10 +217,8 @@ def main(argv: list[str] | None = None) -> int:
                 _wait(members, None, clock_done=False)
         except (KeyboardInterrupt, Terminated):
             code = 0              # as the nodes on their own: SIGINT/SIGTERM ends them cleanly
-        failed = next((m for m in members if m.error), None)
-        if failed is not None:
-            print(f"container: {failed.name} failed: {failed.error}", file=sys.stderr, flush=True)
-            code = 1
+        if any(m.error for m in members):
+            code = 1                                  # named when it happened
         elif clock is not None and clock.code is not None:
             code = clock.code
         elif code == 0:
