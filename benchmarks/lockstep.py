@@ -5,6 +5,7 @@ control), at a 0.1 ms exchange step, physics off and on, over real DDS between r
 
     .venv/bin/python benchmarks/lockstep.py [--steps 2000] [--runs 3] [--fifth recorder|none]
                                             [--only on|off] [--exchange-step S]
+                                            [--spin spinner|events|single|all]
                                             [--recorder-param NAME:=VALUE] [--profile DIR]
 
 Physics off: every node runs with ``-p physics:=false`` (same messages, same handshake, the
@@ -15,6 +16,16 @@ over the wall time from tick 0 to the last acknowledgement, start-up excluded).
 ``--profile DIR``: py-spy (if installed: $PY_SPY or on PATH) records every participant during the
 first physics-on run into DIR/<node>.raw and prints the top frames (self time) per node
 (DIR/summary.txt). Profiling slows the run down; its rate is not representative.
+
+``--spin``: what spins the participants (sim_clock keeps its own loop in every case):
+``spinner`` (default) the nodes' own wait-set loop (``dct_sim.nodes.common.Spinner``, the
+recorder's loop); ``events`` ``rclpy.experimental.EventsExecutor``; ``single``
+``rclpy.executors.SingleThreadedExecutor`` -- the same node classes, started through
+``benchmarks/executor_node.py``, which replaces only their ``spin``. ``all``: the three in turns,
+one run of each per round (``--runs`` rounds; the nodes restarted for every run), so that the
+machine's load hits all alike; then the median per mechanism and its ratio to ``spinner``.
+The CPU per step is each participant's utime + stime (/proc) from sim_clock's start to its end.
+At the end every process started is checked to be gone (killed by PID otherwise).
 """
 from __future__ import annotations
 
@@ -35,15 +46,25 @@ sys.path.insert(0, str(ROOT))
 from dct_sim import rosenv  # noqa: E402
 
 RATE = re.compile(r"\[(\d+) steps in ([0-9.]+) s wall, (\d+) steps/s")
+MECHANISMS = ("spinner", "events", "single")
+EXECUTOR_NODE = ROOT / "benchmarks" / "executor_node.py"
+STARTED: list[subprocess.Popen] = []     # every process this benchmark started
 
 
-def start(name: str, params: list[str], env: dict, log_dir: Path, profile: Path | None = None):
-    argv = [str(rosenv.node_executable(name, env)), "--ros-args"]
+def start(name: str, params: list[str], env: dict, log_dir: Path, spin: str = "spinner"):
+    """A node, in its own session; ``spin`` other than spinner: through executor_node.py."""
+    if spin == "spinner" or name == "sim_clock":
+        argv = [str(rosenv.node_executable(name, env))]
+    else:
+        argv = [sys.executable, str(EXECUTOR_NODE), spin, name]
+    argv.append("--ros-args")
     for p in params:
         argv += ["-p", p]
-    log = open(log_dir / f"{name}.log", "wb")
-    return subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT,
-                            stdin=subprocess.DEVNULL, start_new_session=True)
+    with open(log_dir / f"{name}.log", "wb") as log:
+        proc = subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, start_new_session=True)
+    STARTED.append(proc)
+    return proc
 
 
 def attach_profilers(nodes: list, names: list[str], profile: Path) -> list:
@@ -98,6 +119,7 @@ def cpu_seconds(pids: list[int]) -> float:
 
 
 def stop(procs: list[subprocess.Popen]) -> None:
+    """SIGINT to each process group, SIGKILL by PID to what is left after 5 s."""
     for p in procs:
         if p.poll() is None:
             try:
@@ -109,24 +131,39 @@ def stop(procs: list[subprocess.Popen]) -> None:
         try:
             p.wait(timeout=max(0.1, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
-            os.killpg(p.pid, signal.SIGKILL)
+            print(f"  (pid {p.pid} {' '.join(map(str, p.args[:4]))} ignored SIGINT for 5 s: "
+                  "killed)", flush=True)
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
             p.wait()
 
 
+def left_over() -> list[int]:
+    """PIDs of started processes still running (after stopping them once more)."""
+    stop([p for p in STARTED if p.poll() is None])
+    return [p.pid for p in STARTED if p.poll() is None or Path(f"/proc/{p.pid}").exists()]
+
+
 def mode(physics: bool, steps: int, runs: int, fifth: str, env: dict, work: Path,
-         profile: Path | None, h: float = 1e-4, recorder_params=()) -> list[float]:
+         profile: Path | None, h: float = 1e-4, recorder_params=(),
+         spin: str = "spinner", settle_s: float = 3.0) -> list[float]:
     off = [] if physics else ["physics:=false"]
     participants = ["engine", "actuator", "plant", "tcu"] + ([fifth] if fifth != "none" else [])
-    nodes = [start(n, off, env, work) for n in participants[:4]]
+    nodes = [start(n, off, env, work, spin) for n in participants[:4]]
     rates = []
     cpu_per_step = mode.cpu_per_step = []
+    mode.each_per_step = []
     spies = []
     try:
         for i in range(runs):
             rec = None
             if fifth == "recorder":        # one bag per run
-                rec = start("recorder", [f"bag_path:={work / f'bag-{physics}-{i}'}",
-                                         "compression:=none", *recorder_params], env, work)
+                bag = work / f"bag-{physics}-{spin}-{i}"
+                shutil.rmtree(bag, ignore_errors=True)
+                rec = start("recorder", [f"bag_path:={bag}", "compression:=none",
+                                         *recorder_params], env, work, spin)
             if profile is not None and i == 0:
                 time.sleep(3.0)            # started (imports, parameters) before attaching
                 spies = attach_profilers(nodes + ([rec] if rec else []),
@@ -136,7 +173,7 @@ def mode(physics: bool, steps: int, runs: int, fifth: str, env: dict, work: Path
                       f"scenario.end_time_s:={(steps - 0.5) * h!r}",
                       "scenario.end_after_lockup_s:=1.0"]
             pids = [p.pid for p in nodes] + ([rec.pid] if rec else [])
-            time.sleep(3.0)                # the recorder's start-up is not a step's cost
+            time.sleep(settle_s)           # the recorder's start-up is not a step's cost
             cpu0 = cpu_seconds(pids)
             each0 = [cpu_seconds([pid]) for pid in pids]
             clock = start("sim_clock", params, env, work)
@@ -146,7 +183,9 @@ def mode(physics: bool, steps: int, runs: int, fifth: str, env: dict, work: Path
             text = (work / "sim_clock.log").read_text()
             m = RATE.search(text)
             if clock.returncode != 0 or not m:
-                raise SystemExit(f"sim_clock failed ({clock.returncode}):\n{text}")
+                raise SystemExit(f"lockstep benchmark: error: sim_clock failed (exit "
+                                 f"{clock.returncode}) with --spin {spin}; its log ends:\n"
+                                 + text[-3000:])
             rates.append(float(m.group(1)) / float(m.group(2)))
             if rec is not None:
                 try:
@@ -165,7 +204,8 @@ def mode(physics: bool, steps: int, runs: int, fifth: str, env: dict, work: Path
                 summarize_profiles(profile)
             per_step = (cpu1 - cpu0) / float(m.group(1))
             cpu_per_step.append(per_step)
-            print(f"  physics {'on ' if physics else 'off'} run {i + 1}: {m.group(1)} steps in "
+            mode.each_per_step.append([(b - a) / float(m.group(1)) for a, b in zip(each0, each1)])
+            print(f"  {spin}: physics {'on ' if physics else 'off'} run {i + 1}: {m.group(1)} steps in "
                   f"{m.group(2)} s = {rates[-1]:.0f} steps/s; participants' CPU "
                   f"{per_step * 1e6:.0f} us per step (from sim_clock's start: includes its few seconds of joining)", flush=True)
             print("    per participant, us per step: " + ", ".join(
@@ -176,41 +216,118 @@ def mode(physics: bool, steps: int, runs: int, fifth: str, env: dict, work: Path
     return rates
 
 
+def positive(kind):
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a {kind.__name__}") from None
+        if not value > 0:
+            raise argparse.ArgumentTypeError(f"{text!r} must be > 0")
+        return value
+    return parse
+
+
+def median(values):
+    return sorted(values)[len(values) // 2]
+
+
+def compare(physics: bool, runs: dict, participants: list[str]) -> None:
+    """Median steps/s and CPU per step per participant of every mechanism, and the ratios to
+    the spinner's (--spin all)."""
+    label = "on " if physics else "off"
+    base = runs.get("spinner")
+    for spin, (rates, each) in runs.items():
+        cpu = [median([e[j] for e in each]) for j in range(len(participants))]
+        line = (f"physics {label} {spin:8s}: {median(rates):5.0f} steps/s (median of "
+                f"{len(rates)}), CPU per step: " + ", ".join(
+                    f"{n} {c * 1e6:.0f} us" for n, c in zip(participants, cpu))
+                + f", all {sum(cpu) * 1e6:.0f} us")
+        print(line)
+        if base is not None and spin != "spinner":
+            b_cpu = [median([e[j] for e in base[1]]) for j in range(len(participants))]
+            print(f"physics {label} {spin:8s} / spinner: steps/s x{median(rates) / median(base[0]):.2f}, "
+                  f"CPU per step x{sum(cpu) / sum(b_cpu):.2f} (" + ", ".join(
+                      f"{n} x{c / b:.2f}" for n, c, b in zip(participants, cpu, b_cpu) if b > 0)
+                  + ")")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--steps", type=int, default=2000)
-    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--steps", type=positive(int), default=2000)
+    ap.add_argument("--runs", type=positive(int), default=3,
+                    help="runs per mode (with --spin all: rounds of one run per mechanism)")
     ap.add_argument("--fifth", choices=("recorder", "none"), default="recorder")
     ap.add_argument("--profile", type=Path, default=None)
     ap.add_argument("--only", choices=("on", "off"), default=None)
+    ap.add_argument("--spin", choices=(*MECHANISMS, "all"), default="spinner",
+                    help="what spins the participants (default spinner: the nodes' own loop)")
     ap.add_argument("--recorder-param", action="append", default=[], metavar="NAME:=VALUE",
                     help="a ROS parameter for the recorder, e.g. batch_s:=0.001 (repeatable)")
-    ap.add_argument("--exchange-step", type=float, default=1e-4,
+    ap.add_argument("--exchange-step", type=positive(float), default=1e-4,
                     help="exchange step in s (default 1e-4; the target is stated at 1e-4)")
+    ap.add_argument("--settle", type=positive(float), default=3.0, metavar="S",
+                    help="seconds between starting the nodes and the run (their start-up CPU is "
+                         "not counted; default 3)")
     args = ap.parse_args()
+    if args.profile and args.spin != "spinner":
+        ap.error("--profile goes with --spin spinner only")
+    for param in args.recorder_param:
+        if ":=" not in param:
+            ap.error(f"--recorder-param {param!r}: expected NAME:=VALUE")
+    try:
+        return bench(args)
+    except (rosenv.NodeNotFoundError, subprocess.TimeoutExpired) as err:
+        print(f"lockstep benchmark: error: {err}", file=sys.stderr)
+        return 1
+    finally:
+        left = left_over()
+        print(f"processes left running: {len(left)}" + (f" (pids {left})" if left else ""),
+              flush=True)
+
+
+def bench(args) -> int:
     domain = rosenv.pick_free_domain_id()
     env = rosenv.ros_child_env(domain_id=domain)
     work = Path(tempfile.mkdtemp(prefix="dct-bench-lockstep-"))
     if args.profile:
         args.profile.mkdir(parents=True, exist_ok=True)
-    print(f"lockstep benchmark: {4 + (args.fifth != 'none')} participants "
-          f"({'engine, actuator, plant, tcu' + (', ' + args.fifth if args.fifth != 'none' else '')})"
-          f", {args.steps} steps of {args.exchange_step:g} s per run, {os.cpu_count()} CPUs, ROS_DOMAIN_ID={domain}, "
+    mechanisms = MECHANISMS if args.spin == "all" else (args.spin,)
+    participants = ["engine", "actuator", "plant", "tcu"] + (
+        [args.fifth] if args.fifth != "none" else [])
+    print(f"lockstep benchmark: {len(participants)} participants ({', '.join(participants)})"
+          f", {args.steps} steps of {args.exchange_step:g} s per run, spun by "
+          f"{', '.join(mechanisms)}, {os.cpu_count()} CPUs, ROS_DOMAIN_ID={domain}, "
           f"load average {os.getloadavg()[0]:.2f}", flush=True)
     results = {}
-    for physics in (False, True):
-        if args.only and args.only != ("on" if physics else "off"):
-            continue
-        results[physics] = mode(physics, args.steps, args.runs, args.fifth, env, work,
-                                args.profile if physics else None, args.exchange_step,
-                                args.recorder_param)
-    for physics, rates in results.items():
-        median = sorted(rates)[len(rates) // 2]
-        print(f"physics {'on ' if physics else 'off'}: best {max(rates):.0f} steps/s, "
-              f"median {median:.0f} steps/s over {len(rates)} runs"
-              + (f" (target >= 2000 with physics on: {'met' if median >= 2000 else 'NOT met'})"
-                 if physics else ""))
-    shutil.rmtree(work, ignore_errors=True)
+    ok = False
+    try:
+        for physics in (False, True):
+            if args.only and args.only != ("on" if physics else "off"):
+                continue
+            runs = results[physics] = {m: ([], []) for m in mechanisms}
+            rounds = args.runs if len(mechanisms) > 1 else 1
+            for _ in range(rounds):
+                for spin in mechanisms:
+                    rates = mode(physics, args.steps, args.runs if rounds == 1 else 1,
+                                 args.fifth, env, work, args.profile if physics else None,
+                                 args.exchange_step, args.recorder_param, spin, args.settle)
+                    runs[spin][0].extend(rates)
+                    runs[spin][1].extend(mode.each_per_step)
+        ok = True
+    finally:
+        if ok:
+            shutil.rmtree(work, ignore_errors=True)
+        else:
+            print(f"lockstep benchmark: the nodes' logs are kept in {work}", file=sys.stderr)
+    for physics, runs in results.items():
+        if len(mechanisms) == 1:
+            rates = runs[mechanisms[0]][0]
+            print(f"physics {'on ' if physics else 'off'}: best {max(rates):.0f} steps/s, "
+                  f"median {median(rates):.0f} steps/s over {len(rates)} runs"
+                  + (f" (target >= 2000 with physics on: "
+                     f"{'met' if median(rates) >= 2000 else 'NOT met'})" if physics else ""))
+        compare(physics, runs, participants)
     return 0
 
 
