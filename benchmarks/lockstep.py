@@ -24,7 +24,8 @@ recorder's loop); ``events`` ``rclpy.experimental.EventsExecutor``; ``single``
 ``benchmarks/executor_node.py``, which replaces only their ``spin``. ``all``: the three in turns,
 one run of each per round (``--runs`` rounds; the nodes restarted for every run), so that the
 machine's load hits all alike; then the median per mechanism and its ratio to ``spinner``.
-The CPU per step is each participant's utime + stime (/proc) from sim_clock's start to its end.
+The CPU per step is each participant's utime + stime (/proc) from the run's first START tick
+(this process listens to the ticks) to sim_clock's exit.
 At the end every process started is checked to be gone (killed by PID otherwise).
 """
 from __future__ import annotations
@@ -118,6 +119,66 @@ def cpu_seconds(pids: list[int]) -> float:
     return total / tick
 
 
+class StartWatch:
+    """A listener of the lockstep's ticks and acknowledgements in this process (own rclpy
+    context, own thread): each participant's CPU seconds when a run's first START arrives (or,
+    if this listener has not matched the new sim_clock in time, the first in-run
+    acknowledgement: the recorder's PROGRESS comes every ``PROGRESS_EVERY`` steps), so that the
+    CPU per step leaves out the seconds sim_clock spends gathering its participants."""
+
+    def __init__(self):
+        import threading
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from dct_interfaces.msg import LockstepAck, LockstepTick
+        from dct_sim import topics
+        from dct_sim.nodes.protocol import JOIN, LEAVE, START
+        self._rclpy, self._start_cmd, self._idle_kinds = rclpy, START, (JOIN, LEAVE)
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("lockstep_benchmark_watch", context=self.context)
+        self.node.create_subscription(LockstepTick, topics.LOCKSTEP_TICK, self._on_tick,
+                                      topics.qos_for(topics.LOCKSTEP_TICK))
+        self.node.create_subscription(LockstepAck, topics.LOCKSTEP_ACK, self._on_ack,
+                                      topics.qos_for(topics.LOCKSTEP_ACK))
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.pids: list[int] = []
+        self.at_start: list[float] | None = None
+        self._seen: set[int] = set()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+        self._thread.start()
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def arm(self, pids: list[int]) -> None:
+        self.pids, self.at_start = list(pids), None
+
+    def _on_tick(self, msg) -> None:
+        if msg.command == self._start_cmd and msg.run_id not in self._seen:
+            self._started(msg.run_id)
+
+    def _on_ack(self, msg) -> None:
+        if msg.kind not in self._idle_kinds and msg.run_id not in self._seen:
+            self._started(msg.run_id)
+
+    def _started(self, run_id: int) -> None:
+        self._seen.add(run_id)
+        if self.at_start is None and self.pids:
+            self.at_start = [cpu_seconds([pid]) for pid in self.pids]
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.context)
+
+
 def stop(procs: list[subprocess.Popen]) -> None:
     """SIGINT to each process group, SIGKILL by PID to what is left after 5 s."""
     for p in procs:
@@ -148,7 +209,8 @@ def left_over() -> list[int]:
 
 def mode(physics: bool, steps: int, runs: int, fifth: str, env: dict, work: Path,
          profile: Path | None, h: float = 1e-4, recorder_params=(),
-         spin: str = "spinner", settle_s: float = 3.0) -> list[float]:
+         spin: str = "spinner", settle_s: float = 3.0,
+         watch: StartWatch | None = None) -> list[float]:
     off = [] if physics else ["physics:=false"]
     participants = ["engine", "actuator", "plant", "tcu"] + ([fifth] if fifth != "none" else [])
     nodes = [start(n, off, env, work, spin) for n in participants[:4]]
@@ -176,6 +238,8 @@ def mode(physics: bool, steps: int, runs: int, fifth: str, env: dict, work: Path
             time.sleep(settle_s)           # the recorder's start-up is not a step's cost
             cpu0 = cpu_seconds(pids)
             each0 = [cpu_seconds([pid]) for pid in pids]
+            if watch is not None:
+                watch.arm(pids)
             clock = start("sim_clock", params, env, work)
             clock.wait(timeout=600)
             cpu1 = cpu_seconds(pids)
@@ -202,12 +266,15 @@ def mode(physics: bool, steps: int, runs: int, fifth: str, env: dict, work: Path
                         spy.kill()
                 spies = []
                 summarize_profiles(profile)
+            since = "sim_clock's start: includes its few seconds of joining"
+            if watch is not None and watch.at_start is not None:
+                each0, cpu0, since = watch.at_start, sum(watch.at_start), "the run's START"
             per_step = (cpu1 - cpu0) / float(m.group(1))
             cpu_per_step.append(per_step)
             mode.each_per_step.append([(b - a) / float(m.group(1)) for a, b in zip(each0, each1)])
             print(f"  {spin}: physics {'on ' if physics else 'off'} run {i + 1}: {m.group(1)} steps in "
                   f"{m.group(2)} s = {rates[-1]:.0f} steps/s; participants' CPU "
-                  f"{per_step * 1e6:.0f} us per step (from sim_clock's start: includes its few seconds of joining)", flush=True)
+                  f"{per_step * 1e6:.0f} us per step (from {since})", flush=True)
             print("    per participant, us per step: " + ", ".join(
                 f"{name} {(b - a) / float(m.group(1)) * 1e6:.0f}"
                 for name, a, b in zip(participants, each0, each1)), flush=True)
@@ -289,6 +356,7 @@ def main() -> int:
 def bench(args) -> int:
     domain = rosenv.pick_free_domain_id()
     env = rosenv.ros_child_env(domain_id=domain)
+    os.environ.update(env)                 # this process listens to the ticks (StartWatch)
     work = Path(tempfile.mkdtemp(prefix="dct-bench-lockstep-"))
     if args.profile:
         args.profile.mkdir(parents=True, exist_ok=True)
@@ -301,6 +369,7 @@ def bench(args) -> int:
           f"load average {os.getloadavg()[0]:.2f}", flush=True)
     results = {}
     ok = False
+    watch = StartWatch()
     try:
         for physics in (False, True):
             if args.only and args.only != ("on" if physics else "off"):
@@ -311,11 +380,13 @@ def bench(args) -> int:
                 for spin in mechanisms:
                     rates = mode(physics, args.steps, args.runs if rounds == 1 else 1,
                                  args.fifth, env, work, args.profile if physics else None,
-                                 args.exchange_step, args.recorder_param, spin, args.settle)
+                                 args.exchange_step, args.recorder_param, spin, args.settle,
+                                 watch)
                     runs[spin][0].extend(rates)
                     runs[spin][1].extend(mode.each_per_step)
         ok = True
     finally:
+        watch.close()
         if ok:
             shutil.rmtree(work, ignore_errors=True)
         else:
