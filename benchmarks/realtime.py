@@ -2,12 +2,15 @@
 (config/scenario_soak.yaml, exchange step 1 ms), with SCHED_FIFO and without, in the same run.
 
     .venv/bin/python benchmarks/realtime.py [--seconds 10] [--priority 50] [--runs 1]
+                                            [--modes separate,compose]
 
 For each mode it prints the periods, the late ones (a period is late when the plant has its
 state for the next exchange step later than that step's wall-clock deadline t_0 + k H) as a
 count and share, and the lateness p50 / p99 / max, from the run's summary. Target (issue 9):
 fewer than 1 % late periods and p99 under 0.5 ms with SCHED_FIFO. Without the privilege
-SCHED_FIFO needs (root, CAP_SYS_NICE), that mode is reported as not run.
+SCHED_FIFO needs (root, CAP_SYS_NICE), that mode is reported as not run. ``--modes``: every
+node its own process (separate, the default) and/or all in one process (compose: `dct-sim run
+--compose`), each mode with both schedulers, in turn.
 """
 from __future__ import annotations
 
@@ -22,7 +25,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def one(seconds: float, fifo: int | None) -> dict | str:
+def one(seconds: float, fifo: int | None, compose: bool = False) -> dict | str:
     dct_sim = str(Path(sys.executable).parent / "dct-sim")
     with tempfile.TemporaryDirectory(prefix="dct-bench-rt-") as tmp:
         summary = Path(tmp) / "s.json"
@@ -31,6 +34,8 @@ def one(seconds: float, fifo: int | None) -> dict | str:
                 "--out", str(Path(tmp) / "bag"), "--summary-json", str(summary)]
         if fifo is not None:
             argv += ["--sched-fifo", str(fifo)]
+        if compose:
+            argv += ["--compose"]
         env = dict(os.environ)
         # the soak scenario runs 10 s; a shorter one: end it earlier through a copy
         if seconds != 10.0:
@@ -56,12 +61,20 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--priority", type=int, default=50)
     ap.add_argument("--runs", type=int, default=1)
+    ap.add_argument("--modes", default="separate", metavar="LIST",
+                    help="comma-separated: separate, compose (default: separate)")
     args = ap.parse_args()
+    modes = [m.strip() for m in args.modes.split(",") if m.strip()]
+    if not modes or any(m not in ("separate", "compose") for m in modes):
+        print(f"realtime.py: --modes {args.modes}: expected a list of separate, compose",
+              file=sys.stderr)
+        return 2
     print(f"real-time benchmark: {args.seconds:g} s simulated at 1 kHz, {os.cpu_count()} CPUs, "
           f"load average {os.getloadavg()[0]:.2f}", flush=True)
     for i in range(args.runs):
-        for label, fifo in (("SCHED_FIFO", args.priority), ("default scheduler", None)):
-            rt = one(args.seconds, fifo)
+        for mode, label, fifo in [(m, f"{m}, {lab}", f) for m in modes for lab, f in
+                                  (("SCHED_FIFO", args.priority), ("default scheduler", None))]:
+            rt = one(args.seconds, fifo, mode == "compose")
             if isinstance(rt, str):
                 print(f"run {i + 1}, {label}: not run ({rt})", flush=True)
                 continue
