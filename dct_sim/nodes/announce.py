@@ -43,4 +43,7 @@ def run_ended(node, run_id: int, steps: int, started_s: float | None, outcome: s
     text = f"run {run_id} ended: {outcome}, {max(steps, 0)} steps{wall}" + \
         (f"; {then}" if then else "")
     log = node.get_logger()
-    (log.error if error else log.info)(text)
+    if error:         # two call sites: rclpy refuses one site logging at two severities
+        log.error(text)
+    else:
+        log.info(text)
