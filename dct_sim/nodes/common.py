@@ -425,6 +425,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         self.completed = -1                     # last step whose outputs went out
         self.rejected = 0
         self._ended_runs: list[int] = []
+        self._not_ours_runs: set[int] = set()   # STARTs naming another process for our role
         self._spinner: Spinner | None = None
         self._run_wall0: float | None = None    # wall clock (monotonic) the run started at
         self._joined_unmatched = -1             # JOIN.step last sent (outputs not yet matched)
@@ -583,7 +584,8 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
                 return                         # START repeated for a run we have (had)
             ids = P.parse_roster(msg.roster, msg.roster_ids)
             if ids.get(self.role, (b"", ""))[1] != self.token:
-                return                         # a run that another process plays our role in
+                self._not_ours(msg.run_id, ids)  # a run that another process plays our role in
+                return
             if not (msg.macro_step_s > 0.0):
                 self.reject(self._topics.LOCKSTEP_TICK, f"START with exchange step {msg.macro_step_s}")
                 return
@@ -608,6 +610,17 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
             self._resend(msg.step)
         elif cmd == P.STOP and msg.run_id == self.run_id and self.running:
             self._end_run("stopped by sim_clock (STOP)")
+
+    def _not_ours(self, run_id: int, ids: dict) -> None:
+        """A START whose roster names another process for our role (or none): said once per
+        run, so that a participant that never starts can be told from one that never heard."""
+        if run_id in self._not_ours_runs or len(self._not_ours_runs) > 16:
+            return
+        self._not_ours_runs.add(run_id)
+        if self.role in ids:
+            self.get_logger().warning(
+                f"START of run {run_id} names another {self.role} (token {ids[self.role][1]}, "
+                f"ours {self.token}): not joining it")
 
     def _start_run(self, spec) -> None:
         self.spec, self.run_id, self.running = spec, spec.run_id, True

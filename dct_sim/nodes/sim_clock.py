@@ -460,9 +460,11 @@ class SimClock(_node_base()):  # type: ignore[misc]
         k = self.plant_step()
         if who is not None:
             name, step = who
+            never = "" if name in self.started else \
+                f"; it never took START (its heartbeats name no run {self.run_id})"
             reason = (f"run stalled at step {k} (t = {k * self.h:.6g} s): {name} made no "
                       f"progress for {idle:.1f} s on step {step} although its inputs are "
-                      "published (it sends heartbeats: alive, but it hangs)")
+                      f"published (it sends heartbeats: alive, but it hangs{never})")
         else:
             waits = ", ".join(f"{n} at {self.completed.get(n, -1)}" for n in self.roster)
             reason = (f"run stalled at step {k} (t = {k * self.h:.6g} s): no progress for "
