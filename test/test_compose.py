@@ -65,3 +65,13 @@ def test_container_refuses_an_unknown_node(procs):
     assert child.wait(30) == 2, child.describe()
     assert "unknown node 'gearbox'" in child.stderr()
     assert no_traceback([child.stdout(), child.stderr()])
+
+
+def test_composed_run_swaps_in_an_external_tcu(procs, tmp_path):
+    """--compose --tcu external: the container runs no TCU, and a user's TCU (the lockstep
+    example, its own process) takes its place; the events are our TCU's."""
+    from test_examples import _run_external
+    got, _ = _run_external(procs, tmp_path, "lockstep_tcu.py", "--compose")
+    ref = simulate(load_config()).summary()
+    assert got["tcu"] == "tcu (lockstep)"
+    assert got["events"] == json.loads(json.dumps(ref["events"]))
