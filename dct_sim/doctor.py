@@ -61,6 +61,25 @@ def _check_python() -> Check:
                  + ("" if ok else " (the ROS 2 wheels of requirements.txt are built for 3.11)"))
 
 
+def _check_physics_core() -> Check:
+    """The physics core compiled ahead of time and current (else numba compiles at run time:
+    correct, but every node's start pays it)."""
+    from dct_sim.physics import aot, jit
+    exported = [k for k in aot.kernels() if k.signature]
+    module = jit.aot_module()
+    missing = [k.export_name for k in exported if not hasattr(module, k.export_name)] \
+        if module is not None else []
+    if module is None or missing:
+        import os
+        why = f"without {', '.join(missing[:3])}" if module is not None else \
+            "not used (DCT_SIM_KERNELS=jit)" if os.environ.get("DCT_SIM_KERNELS") == "jit" \
+            else "missing or older than the sources"
+        return Check(WARN, "physics core", f"dct_sim/physics/{jit.AOT_MODULE} {why}: numba "
+                     "compiles the kernels at run time (slower starts); run ./setup.sh")
+    return Check(PASS, "physics core", f"{len(exported)} kernels compiled ahead of time "
+                 f"({module.__file__})")
+
+
 def _check_rclpy() -> Check:
     try:
         import rclpy  # noqa: F401
@@ -236,7 +255,7 @@ def _check_context() -> Check:
 
 
 def collect(context_check: bool = True) -> list[Check]:
-    checks = [_check_python(), _check_rclpy()]
+    checks = [_check_python(), _check_physics_core(), _check_rclpy()]
     rclpy_ok = checks[-1].status == PASS
     checks.append(_check_rmw() if rclpy_ok else Check(FAIL, "rmw", "rclpy does not import"))
     checks.append(_check_messages() if rclpy_ok
