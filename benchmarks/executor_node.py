@@ -110,12 +110,7 @@ def recorder_spin(kind: str):
         try:
             while keep_going() and not self.done:
                 spin_once(timeout_sec=0.1)
-                try:
-                    self.drain()
-                    self.report_progress()
-                    self.housekeeping()
-                except OSError as err:
-                    self.storage_failed(err)
+                self.tend()
         finally:
             executor.shutdown(timeout_sec=1.0)
     return spin

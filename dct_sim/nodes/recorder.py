@@ -237,14 +237,19 @@ class Recorder:
                     _serve(srvs)
                 if self.batch_s > 0:
                     time.sleep(self.batch_s)
-                try:
-                    self.drain()
-                    self.report_progress()
-                    self.housekeeping()
-                except OSError as err:
-                    self.storage_failed(err)
+                self.tend()
         finally:
             gc.destroy()
+
+    def tend(self) -> None:
+        """After a wake-up: take everything waiting, report progress, keep the bag's chunks
+        moving; a storage error (a full disk) ends the recording (``storage_failed``)."""
+        try:
+            self.drain()
+            self.report_progress()
+            self.housekeeping()
+        except OSError as err:
+            self.storage_failed(err)
 
     def drain(self) -> int:
         """Take every message waiting on any subscription (much faster than one per wakeup)."""
