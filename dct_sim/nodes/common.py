@@ -801,9 +801,15 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         return self._join_pending() and self._unmatched() != self._joined_unmatched
 
     def _unmatched(self) -> int:
+        """Outputs not yet matched to every reader of a full roster, plus readers (the tick,
+        each input) that have not matched a writer yet: discovery can lag seconds on one side
+        under load, and a START or an input sent to a reader that has not matched its writer
+        is lost. The master starts a run when every participant reports 0 (or 2 s later)."""
         full = self.P.ROLES
-        return sum(1 for _, _, pub, topic in self._outputs
-                   if pub.get_subscription_count() < self.P.consumers(topic, full))
+        outputs = sum(1 for _, _, pub, topic in self._outputs
+                      if pub.get_subscription_count() < self.P.consumers(topic, full))
+        readers = [self._tick_sub] + [s for s in self.subscriptions if hasattr(s, "hot")]
+        return outputs + sum(1 for sub in readers if sub.get_publisher_count() < 1)
 
     def _abandon_if_master_lost(self) -> None:
         lost, self._master_lost = self._master_lost, None

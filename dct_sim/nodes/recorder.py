@@ -509,12 +509,21 @@ class Recorder:
         with self._ack_lock:
             self.ack_pub.publish(msg)
 
+    def unmatched_inputs(self) -> int:
+        """The lockstep's data topics whose reader has not matched a writer yet (JOIN.step: the
+        master starts a run when it is 0, or 2 s after the last JOIN): a message published
+        before this reader matched its writer would be missing from the bag."""
+        if not self.lockstep:
+            return 0
+        return sum(1 for topic, _, sub in self.subs
+                   if topic in self.expected and sub.get_publisher_count() < 1)
+
     def beat(self) -> None:
         """Heartbeat thread: JOIN while waiting for a run, HEARTBEAT (steps held) inside one."""
         if self.done:
             return
         if self.waiting or self.run_id is None:
-            self.send(KIND_JOIN)
+            self.send(KIND_JOIN, self.unmatched_inputs())
         else:
             self.send(self.P.HEARTBEAT, self.progress + 1)
 
