@@ -733,6 +733,9 @@ def run(args) -> int:
         print(f"dct-sim run: interrupted ({name}); every node stopped; bag {out} "
               f"{'kept' if out.exists() else 'not written'}", file=sys.stderr)
         return 130 if sig.signum == signal.SIGINT else 143
+    except BaseException:
+        nodes.stop()          # an error of this command's own: no node outlives it (by PID)
+        raise
     finally:
         for s, handler in old_handlers.items():
             signal.signal(s, handler)
