@@ -174,7 +174,7 @@ def advance(c, X, keep, pg_open, pg_red, pg_dog, tt, kd_r, k_gs, c_gs,
             resist = sy.detent_force(c[P_DETENT_PRELOAD], c[P_DETENT_PEAK], c[P_DETENT_PEAK_X],
                                      c[P_DETENT_TRAVEL], x)
             if phase == FREE_FLY_RING:
-                resist += c[P_SQUEEZE] * v                     # squeeze_film_n
+                resist += sy.squeeze_film(c[P_SQUEEZE], v)
             f_axial = f_act if f_act > 0.0 else 0.0
             if phase == NEUTRAL and f_act <= c[P_DETENT_PRELOAD] + c[P_SEAL_COULOMB]:
                 x = v = 0.0

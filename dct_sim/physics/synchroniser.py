@@ -248,9 +248,14 @@ def seal_drag_n(sleeve: SleeveParams, velocity_m_s: float) -> float:
     return seal_drag(sleeve.seal_drag_coulomb_n, sleeve.seal_drag_viscous_n_s_m, float(velocity_m_s))
 
 
+@kernel("f8(f8, f8)")
+def squeeze_film(squeeze_film_n_s_m, velocity_m_s):
+    return squeeze_film_n_s_m * velocity_m_s
+
+
 def squeeze_film_n(sleeve: SleeveParams, velocity_m_s: float) -> float:
     """Fluid-film squeeze force F_F while the ring is pushed onto the cone (signed)."""
-    return sleeve.squeeze_film_n_s_m * velocity_m_s
+    return squeeze_film(sleeve.squeeze_film_n_s_m, float(velocity_m_s))
 
 
 def ring_slide_friction_n(sleeve: SleeveParams, chamfer: ChamferParams, ring_torque_nm: float) -> float:
