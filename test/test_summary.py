@@ -118,6 +118,7 @@ def test_summary_of_a_bag_whose_recorder_was_killed(procs, tmp_path):
         done = meta.topic("/dct/actuator/output")     # steps of the run in complete chunks
         return "recording" in meta.custom_data and done is not None and done.message_count > 50
     assert wait_for(chunk_on_disk, 90), run.describe()
+    assert run.running(), run.describe()               # a 10 s run: ended early means it failed
     os.killpg(_node_pid(run.pid, "recorder"), signal.SIGKILL)
     assert run.wait(30) == 1, run.describe()
     p = summary(out, "--json")

@@ -804,7 +804,8 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         """Outputs not yet matched to every reader of a full roster, plus readers (the tick,
         each input) that have not matched a writer yet: discovery can lag seconds on one side
         under load, and a START or an input sent to a reader that has not matched its writer
-        is lost. The master starts a run when every participant reports 0 (or 2 s later)."""
+        is lost. The master starts a run when every participant reports 0 (or, unmatched, 10 s later
+        with every role present, 2 s with a partial roster)."""
         full = self.P.ROLES
         outputs = sum(1 for _, _, pub, topic in self._outputs
                       if pub.get_subscription_count() < self.P.consumers(topic, full))

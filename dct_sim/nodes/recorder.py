@@ -511,8 +511,9 @@ class Recorder:
 
     def unmatched_inputs(self) -> int:
         """The lockstep's data topics whose reader has not matched a writer yet (JOIN.step: the
-        master starts a run when it is 0, or 2 s after the last JOIN): a message published
-        before this reader matched its writer would be missing from the bag."""
+        master starts a run when it is 0, or 10 s after the last JOIN, 2 s with a partial
+        roster): a message published before this reader matched its writer would be missing
+        from the bag."""
         if not self.lockstep:
             return 0
         return sum(1 for topic, _, sub in self.subs

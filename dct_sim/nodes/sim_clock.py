@@ -38,6 +38,7 @@ from dct_sim.ros_params import NODE_SECTIONS, declare_config, node_parameter
 
 DEFAULT_PARTICIPANTS = list(P.ROLES)
 FIRST_STEP_TIMEOUT_S = 10.0   # the first steps may wait for discovery among fresh participants
+MATCH_GRACE_FULL_S = 10.0     # a full roster's wait for every reader to match before START
 OWN_PARAMS = ("participants", "participant_timeout_s", "stall_timeout_s", "heartbeat_timeout_s",
               "resend_after_s", "realtime", "run_id", "settle_s", "status_period_s",
               "participant_pids")
@@ -356,10 +357,16 @@ class SimClock(_node_base()):  # type: ignore[misc]
                 newest = max(self.first_seen.get(n, t0) for n in wanted)
                 roster = tuple(n for n in wanted if self.seen[n])
                 # every tick reader matched and every participant's outputs matched to its
-                # readers (JOIN.step 0), or 2 s more: a smaller roster never looks complete
+                # readers (JOIN.step 0)
                 matched = self._tick_pub.get_subscription_count() >= len(roster) and \
                     all(self.unmatched.get(n, 0) == 0 for n in wanted)
-                if now - newest >= self.settle_s and (matched or now - newest >= 2.0):
+                # with every role present the counts reach 0 once discovery is done (under
+                # load that can take seconds: wait for it); a partial roster never looks
+                # complete, so it starts 2 s after its last member joined
+                grace = MATCH_GRACE_FULL_S if set(P.ROLES) <= set(wanted) else 2.0
+                if now - newest >= self.settle_s and (matched or now - newest >= grace):
+                    if not matched:
+                        self._log_unmatched(wanted, roster, now - newest)
                     self.roster = roster
                     self.free = tuple(n for n in wanted if not self.seen[n])
                     return True
@@ -371,6 +378,15 @@ class SimClock(_node_base()):  # type: ignore[misc]
                                + (", ".join(sorted(self.seen)) or "none") + ")")
                 return False
             spin_once(0.05)
+
+    def _log_unmatched(self, wanted, roster, waited_s: float) -> None:
+        late = [f"{n} ({self.unmatched[n]} unmatched)" for n in wanted if self.unmatched.get(n, 0)]
+        ticks = self._tick_pub.get_subscription_count()
+        if ticks < len(roster):
+            late.append(f"tick readers {ticks} of {len(roster)}")
+        self.get_logger().warning(
+            f"starting {waited_s:.1f} s after the last JOIN with readers and writers not all "
+            f"matched: {', '.join(late)}; a message to an unmatched reader is lost")
 
     def _send_tick(self, command: int) -> None:
         """START / STOP (step: the plant's) or RESEND (step: re-send from there,
