@@ -165,9 +165,14 @@ def test_statuses_from_a_foreign_process_are_ignored_and_named(procs, tmp_path):
 
 
 def test_a_master_stopped_at_lockup_is_named_and_the_bag_says_so(procs, tmp_path):
+    from test_reliability import _config_copy
     bag = tmp_path / "bag"
-    run = procs.start([DCT_SIM, "run", "--exchange-step", STEP, "--out", str(bag)],
-                      name="dct-sim-run")
+
+    def longer_tail(files):        # 0.2 s after lockup, not 0.05 s: time to stop it there
+        files["scenario_paper.yaml"]["scenario"]["end_after_lockup_s"] = 0.2
+    config = _config_copy(tmp_path, longer_tail)
+    run = procs.start([DCT_SIM, "run", "--config", str(config), "--exchange-step", STEP,
+                       "--out", str(bag)], name="dct-sim-run")
     assert wait_until(lambda: "phase locked" in run.stderr() or not run.running(), 180), \
         run.describe()
     kids = _kids(run.pid)
