@@ -652,6 +652,8 @@ def run(args) -> int:
             for warning in watcher.foreign_news(time.monotonic()):
                 printer.say(warning)
             failure = _master_stuck(nodes, said_at)
+            if failure is None and watcher.first_running is None:
+                failure = _stopped_before_start(nodes)  # sim_clock names them once running
             if failure is not None:
                 break
             if not released and watcher.final is not None and \
@@ -810,6 +812,14 @@ def _stopped(name: str, nodes) -> str | None:
         return None
     why = process_state(child.pid)
     return f"process {child.pid} {why}" if why is not None and why != "exited" else None
+
+
+def _stopped_before_start(nodes) -> str | None:
+    """The failure if a node's process is stopped before any run began: sim_clock would only
+    find it missing (or never started) when its join timeout ran out."""
+    stopped = [f"{name} ({why} before the run started)" for name in nodes.children
+               if name != "sim_clock" and (why := _stopped(name, nodes)) is not None]
+    return "; ".join(stopped) or None
 
 
 def _master_stuck(nodes, said_at: list[float]) -> str | None:

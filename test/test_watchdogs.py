@@ -53,6 +53,36 @@ def test_a_stopped_master_is_named(procs, tmp_path):
     assert no_traceback([run.stderr()])
 
 
+@pytest.mark.parametrize("victim", ["engine", "recorder"])
+def test_a_node_stopped_before_the_run_is_named(procs, tmp_path, victim):
+    """Issue 18 item 4, the phase before START: sim_clock would only find the node missing
+    when its 30 s join timeout ran out; `dct-sim run` sees the stopped process itself."""
+    bag = tmp_path / "bag"
+    run = procs.start([DCT_SIM, "run", "--out", str(bag)], name="dct-sim-run")
+    found: list[int] = []
+
+    def spawned() -> bool:
+        found[:] = [k for k, c in _kids(run.pid).items() if f"dct-sim-{victim} " in c + " "]
+        return bool(found) or not run.running()
+    assert wait_until(spawned, 60, step=0.005) and found, run.describe()
+    os.kill(found[0], signal.SIGSTOP)
+    t0 = time.monotonic()
+    try:
+        code = run.wait(30)
+    finally:
+        os.kill(found[0], signal.SIGCONT) if _alive(found[0]) else None
+    took = time.monotonic() - t0
+    print(f"{victim} stopped before the run: dct-sim run ended {took:.2f} s later")
+    assert code == 1, run.describe()
+    line = [x for x in run.stderr().splitlines() if x.startswith("dct-sim run: failed")]
+    # named before START by `dct-sim run`, or (had it joined and the run begun) by sim_clock
+    assert len(line) == 1 and f"{victim} (process {found[0]} stopped (SIGSTOP" in line[0], line
+    assert took < 10, took
+    assert no_traceback([run.stderr()])
+    # the bag never claims more than it holds: no run began, or it was cut short
+    assert "(not written)" in line[0] or "cut short" in line[0], line[0]
+
+
 def test_repeated_ctrl_c_ends_everything_without_traceback(procs, tmp_path):
     run = procs.start([DCT_SIM, "run", "--config", SOAK, "--out", str(tmp_path / "bag")],
                       name="dct-sim-run")
