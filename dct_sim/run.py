@@ -41,6 +41,8 @@ STOP_GRACE_S = 2.0
 COMPOSED_STOP_GRACE_S = 8.0     # --compose: the container stops sim_clock, then lets the recorder close
 FIFO_NODES = ("engine", "actuator", "plant", "tcu", "sim_clock")
 MASTER_SILENCE_S = 5.0          # sim_clock publishes its status every 0.5 s
+MASTER_FIRST_STATUS_S = 60.0    # ... once it has started: under load (load average 20 on two
+                                # cores) its imports alone took over 5 s; stopped: named at once
 CRASH_SIGNALS = (signal.SIGSEGV, signal.SIGBUS, signal.SIGABRT, signal.SIGILL)
 DEAD_GRACE_S = 3.0              # a child exited: sim_clock (watching its pid) ends the run
 RUN_SETTLE_S = 0.05             # sim_clock's settle_s under `dct-sim run` (0.3 s by hand)
@@ -347,6 +349,8 @@ class StatusWatcher:
         """Seconds since sim_clock's last status, if more than ``limit_s`` (it publishes one
         every 0.5 s while waiting and running), else None."""
         quiet = now - self.heard
+        if self.last is None:              # not one status yet: still starting up
+            limit_s = max(limit_s, MASTER_FIRST_STATUS_S)
         return quiet if quiet > limit_s and self.final is None else None
 
     def close(self) -> None:

@@ -21,3 +21,8 @@ string[] roster               # participants of the run (node role names)
 # of the process that joined under that name (its JOIN's publisher and `note`). Inputs, heartbeats
 # and statuses of the run are taken only from these processes (docs/RELIABILITY.md, "Roster").
 string[] roster_ids
+# Participants that joined free-running (JOIN with lockstep false: a free-running TCU) and their
+# identities, as above: messages with run_id 0 (a free TCU's commands) are taken only from these
+# while the run goes on; with none named, from any publisher (docs/TCU_CONTRACT.md).
+string[] free_roster
+string[] free_roster_ids

@@ -50,6 +50,7 @@ class ActuatorNode(LockstepNode):
     def reset(self) -> None:
         self.state = None
         self._out = None
+        self.latest_command = None    # a new run: no command yet (none of an earlier run's)
 
     def value_problem(self, topic: str, fields: tuple) -> str | None:
         if topic == self._cmd_topic:            # dct_sim.nodes.validation's rule for commands

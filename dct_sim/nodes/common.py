@@ -408,6 +408,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         self._cold: set[str] = set()
         self._prestart: dict[int, list] = {}    # run -> [(topic, step, payload, prefix)]
         self._producers: dict[str, bytes] = {}  # input topic -> GUID prefix of its roster producer
+        self._free_producers: dict[str, bytes] = {}   # the same for a free-running TCU (run_id 0)
         self._master = b""                      # GUID prefix of the run's sim_clock
         self._master_heard = 0.0                # when it last published (a status, a tick)
         self._master_lost: int | None = None    # run whose master went silent (heartbeat thread)
@@ -521,6 +522,15 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
             return None
         return fields
 
+    def _free_from(self, topic: str, prefix: bytes) -> bool:
+        """A run_id-0 message may be taken: its run named no free-running producer of
+        ``topic``, or this is it (else: foreign, counted and named; issue 18 item 2)."""
+        named = self._free_producers.get(topic)
+        if named is None or prefix == named:
+            return True
+        self.foreign_message(topic, prefix)
+        return False
+
     def free_input(self, topic: str, fields: tuple) -> bool:
         """A valid message outside the lockstep (``run_id`` 0): True if the node takes it (the
         actuator: a free-running TCU's command); default: no (it is rejected as no run's)."""
@@ -531,9 +541,9 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         if fields is None:
             return
         _, run_id, step = fields[0], fields[1], fields[2]
-        if run_id == 0 and self.free_input(topic, fields):
-            return
         prefix = self.P.guid_prefix(info)
+        if run_id == 0 and (not self._free_from(topic, prefix) or self.free_input(topic, fields)):
+            return
         if self.running and run_id == self.run_id:
             if prefix != self._producers.get(topic, prefix if not self._producers else None):
                 self.foreign_message(topic, prefix)
@@ -597,6 +607,8 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
             self._master, self._master_heard = prefix, time.monotonic()
             self._allowed = {prefix} | {p for p, _ in ids.values()}
             self._producers = {t: ids[r][0] for t, r in P.PRODUCER.items() if r in ids}
+            free = P.parse_roster(msg.free_roster, msg.free_roster_ids)
+            self._free_producers = {t: free[r][0] for t, r in P.PRODUCER.items() if r in free}
             self._start_run(P.RunSpec(msg.run_id, msg.macro_step_s, msg.end_time_s,
                                       msg.end_after_lockup_s, tuple(msg.roster), msg.realtime,
                                       {r: p for r, (p, _) in ids.items()}))

@@ -72,6 +72,7 @@ BATCH_S = 0.004           # after a wake-up, let the next messages arrive: each 
                           # recorder CPU per step than 4 ms, docs/NODES.md); flow control holds
                           # the plant at protocol.FLOW_WINDOW steps, far more than 4 ms of steps
 FOREIGN_PREFIX = "/dct/foreign"   # + topic: messages claiming the run from outside its roster
+FREE_EARLY_MAX = 4096          # run_id-0 messages held before START names the free TCU (4 s at 1 kHz)
 
 
 def default_bag_path() -> str:
@@ -153,6 +154,8 @@ class Recorder:
         import secrets
         self.token = secrets.token_hex(8)         # names this process in the roster
         self.producers: dict[str, bytes] = {}     # topic -> GUID prefix of its roster producer
+        self.free_producers: dict[str, bytes] = {}   # the same for a free-running TCU (run_id 0)
+        self.free_early: list[tuple] = []         # run_id-0 messages before the first START
         self.foreign = 0
         self.failed: str | None = None            # why writing the bag failed
         self.run_failed: str | None = None        # the FAILED status of the current run
@@ -189,6 +192,7 @@ class Recorder:
         metadata then says, with what the bag holds of it."""
         if self.writer is None or self.writer.closed or self.failed is not None:
             return
+        self._write_free_early()              # no START came to name the TCU: kept as they are
         meta = self.writer.close()
         if cut_short is not None:
             from dct_sim.bags.salvage import describe, mark_cut_short
@@ -312,6 +316,9 @@ class Recorder:
                 topic in self.producers and guid != self.producers[topic]:
             self._quarantine(topic, stamp, data, info, guid)  # claims our run, not from its roster
             return
+        if prefix is not None and prefix.run_id == 0 and self.lockstep and \
+                self._free_held(topic, cid, stamp, data, info, guid):
+            return
         if cid is not None:
             self._write(cid, stamp, data, info)
         if prefix is not None and self.lockstep and topic in self.expected:
@@ -320,6 +327,28 @@ class Recorder:
                     self._count(topic, data, prefix)
             elif prefix.run_id not in self.finished_runs and len(self.prestart) < 256:
                 self.prestart.append((topic, data, prefix, guid))   # before its run's START
+
+    def _free_held(self, topic: str, cid, stamp: int, data: bytes, info, guid: bytes) -> bool:
+        """A free-running message (run_id 0): before the first START, which TCU is the run's is
+        not known yet: held (up to FREE_EARLY_MAX) until START names it; after it, one from
+        another publisher is quarantined. True when it was taken care of here."""
+        if self.run_id is None and len(self.free_early) < FREE_EARLY_MAX:
+            self.free_early.append((topic, cid, stamp, data, info, guid))
+            return True
+        if guid != self.free_producers.get(topic, guid):
+            self._quarantine(topic, stamp, data, info, guid)  # not the run's free-running TCU
+            return True
+        return False
+
+    def _write_free_early(self) -> None:
+        """The run_id-0 messages held before START: the named free TCU's (or, with none named,
+        everyone's) on their topic, the others quarantined."""
+        early, self.free_early = self.free_early, []
+        for topic, cid, stamp, data, info, guid in early:
+            if guid != self.free_producers.get(topic, guid):
+                self._quarantine(topic, stamp, data, info, guid)
+            elif cid is not None:
+                self._write(cid, stamp, data, info)
 
     def _quarantine(self, topic: str, stamp: int, data: bytes, info, guid: bytes) -> None:
         """A message of the current run from a process outside its roster: kept, but on
@@ -411,6 +440,9 @@ class Recorder:
         self.have, self.progress, self.sent_progress, self.final_step = {}, -1, -1, None
         self.newest_step = -1
         self.producers = {t: ids[r][0] for t, r in self.P.PRODUCER.items() if r in ids}
+        free = self.P.parse_roster(tick.free_roster, tick.free_roster_ids)
+        self.free_producers = {t: free[r][0] for t, r in self.P.PRODUCER.items() if r in free}
+        self._write_free_early()
         self.waiting = False
         self.run_wall0 = announce.run_started(self.node, tick.run_id, tick.macro_step_s,
                                               tick.roster, f"recording to {self.writer.path}")

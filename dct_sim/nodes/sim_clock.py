@@ -399,6 +399,8 @@ class SimClock(_node_base()):  # type: ignore[misc]
         m.end_time_s, m.end_after_lockup_s = sc.end_time_s, sc.end_after_lockup_s
         m.command, m.realtime, m.roster = command, bool(self.realtime), list(self.roster)
         m.roster_ids = [P.roster_id(*self.ids[n]) for n in self.roster]
+        m.free_roster = list(self.free)
+        m.free_roster_ids = [P.roster_id(*self.ids[n]) for n in self.free]
         set_stamp(m.header, self.plant_step() * self.h)
         self._tick_pub.publish(m)
 
