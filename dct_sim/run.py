@@ -1,10 +1,10 @@
 """`dct-sim run`: the distributed co-simulation, every node its own OS process, recorded.
 
 Starts engine, actuator, plant, tcu, recorder and sim_clock, each in its own process group:
-the ``ros2 run`` executables (``--node-start exec``, the default,
-``dct_sim.rosenv.node_executable``), or, experimental, forks of this process that run their
-``main()`` after their shared imports were done once here (``--node-start fork``,
-``dct_sim.node_fork``), with localhost discovery
+forks of this process that run the ``main()`` of their ``ros2 run`` executables after their
+shared imports were done once here (``--node-start fork``, the default, ``dct_sim.node_fork``),
+or those executables themselves (``--node-start exec``, ``dct_sim.rosenv.node_executable``;
+``--compose``: one process), with localhost discovery
 and a private ``ROS_DOMAIN_ID`` unless ROS_DOMAIN_ID is set; shows progress from
 /dct/run/status; when sim_clock ends, waits for the recorder to close the bag, stops the other
 nodes, prints the engagement summary (``dct_sim.reference.format_summary``) and writes it with
@@ -86,12 +86,11 @@ def add_arguments(parser) -> None:
     parser.add_argument("--join-timeout", type=float, default=30.0, metavar="S",
                         help="how long to wait for every participant to join (default 30 s; "
                              "with --tcu external, for your TCU)")
-    parser.add_argument("--node-start", choices=("exec", "fork"), default="exec",
-                        help="exec: start each installed executable, as ros2 run does "
-                             "(default); fork: import what the nodes share once, then fork each "
+    parser.add_argument("--node-start", choices=("exec", "fork"), default=None,
+                        help="fork (default): import what the nodes share once, then fork each "
                              "node from this process, running the main() of its executable "
-                             "(~1.5 s faster on 2 cores; experimental: a forked node has hung or "
-                             "crashed while starting in about 1 of 50 runs, docs/NODES.md)")
+                             "(faster on 2 cores, docs/NODES.md); exec: start each installed "
+                             "executable, as ros2 run does")
     parser.add_argument("--compose", action="store_true",
                         help="run every node as its own rclpy Node in ONE process (the "
                              "`container` executable, like a ROS 2 component container): "
@@ -176,7 +175,8 @@ class NodeSet:
         if self.host:
             grace_s = max(grace_s, COMPOSED_STOP_GRACE_S)
         for n in names:
-            self._signal(n, signal.SIGINT)
+            # a stopped process takes no SIGINT until it is continued: it gets no grace period
+            self._signal(n, signal.SIGKILL if _stopped(n, self) else signal.SIGINT)
         deadline = time.monotonic() + grace_s
         for n in names:
             p = self.children[n]
@@ -569,8 +569,9 @@ def run(args) -> int:
     for node in started:
         rosenv.node_executable(node, env)           # one line if something is not installed
 
-    if args.compose and args.node_start == "fork":
+    if args.compose and args.node_start is not None:
         raise UserError("--compose runs every node in one process: --node-start does not apply")
+    args.node_start = args.node_start or ("exec" if args.compose else "fork")
     cfg = [f"config_file:={config_path or ''}"] if config_path else []
     step = [f"scenario.exchange_step_s:={h!r}"]
     plan = {
@@ -706,8 +707,13 @@ def run(args) -> int:
         # sim_clock is done (or something failed): let the recorder close the bag (after a
         # failed run it does so final_linger_s after the FAILED status; SIGINT closes it too)
         clock_code = nodes.poll().get("sim_clock")
-        deadline = time.monotonic() + (10.0 if clock_code == 0 else
-                                       0.0 if clock_code is not None and clock_code < 0 else 3.0)
+        if clock_code == 0 and failure is None:
+            wait_s = 10.0          # a run done: the recorder writes its last messages
+        elif watcher.first_running is None:
+            wait_s = 0.0           # failed before a run began: the recorder waits for a START
+        else:
+            wait_s = 0.0 if clock_code is not None and clock_code < 0 else 3.0
+        deadline = time.monotonic() + wait_s
         stuck_recorder = None
         while "recorder" not in nodes.poll() and time.monotonic() < deadline:
             watcher.spin(0.02)

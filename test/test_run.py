@@ -50,12 +50,12 @@ def test_run_default_scenario_matches_reference(procs, tmp_path):
 
 
 def test_run_harmonic_engine(procs, tmp_path):
-    """Also with the nodes forked (--node-start fork, experimental; the default test above
-    starts the executables)."""
+    """Also with the nodes started as their executables (--node-start exec, as ros2 run does;
+    the default test above forks them)."""
     summary = tmp_path / "harmonic.json"
     child = procs.start([DCT_SIM, "run", "--engine", "harmonic", "--exchange-step", "0.0005",
                          "--out", str(tmp_path / "h"), "--summary-json", str(summary), "--quiet",
-                         "--node-start", "fork"], name="dct-sim-run")
+                         "--node-start", "exec"], name="dct-sim-run")
     assert child.wait(240) == 0, child.describe()
     got = json.loads(summary.read_text())
     ref = simulate(load_config(), "harmonic", 0.0005).summary()
@@ -73,7 +73,7 @@ def test_run_refuses_existing_bag(procs, tmp_path):
 
 
 def test_forked_nodes_look_like_their_executables(procs, tmp_path):
-    """--node-start fork: every node is a child in its own session, named in ps
+    """--node-start fork (the default): every node is a child in its own session, named in ps
     as its console script, stdin /dev/null, and holding none of the command's files (the
     domain lock above all: a node that outlived the command would keep the domain taken)."""
     from dct_sim import rosenv

@@ -446,6 +446,10 @@ class Recorder:
         self.waiting = False
         self.run_wall0 = announce.run_started(self.node, tick.run_id, tick.macro_step_s,
                                               tick.roster, f"recording to {self.writer.path}")
+        late = self.unmatched_topics()
+        if late:       # discovery: the writer may see this reader while it does not see the writer
+            self.log.warning(f"run {tick.run_id} started before this recorder matched a writer "
+                             f"on {', '.join(late)}: messages sent before it does are lost")
         early, self.prestart = self.prestart, []
         for topic, data, prefix, guid in early:
             if prefix.run_id == self.run_id and topic in self.run_expected and \
@@ -546,10 +550,13 @@ class Recorder:
         master starts a run when it is 0, or 10 s after the last JOIN, 2 s with a partial
         roster): a message published before this reader matched its writer would be missing
         from the bag."""
+        return len(self.unmatched_topics())
+
+    def unmatched_topics(self) -> list[str]:
         if not self.lockstep:
-            return 0
-        return sum(1 for topic, _, sub in self.subs
-                   if topic in self.expected and sub.get_publisher_count() < 1)
+            return []
+        return [topic for topic, _, sub in self.subs
+                if topic in self.expected and sub.get_publisher_count() < 1]
 
     def beat(self) -> None:
         """Heartbeat thread: JOIN while waiting for a run, HEARTBEAT (steps held) inside one."""
