@@ -24,6 +24,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
                                           "Figs. 6-14, spectra, completeness, parameters, reference"),
     "summary": ("dct_sim.summary", "the engagement summary of a recorded bag (as dct-sim run prints it)"),
     "sweep": ("dct_sim.sweep", "a parameter study on the monolithic reference: CSV, Parquet, plots; local or Dask"),
+    "study": ("dct_sim.study.cli", "named studies on the monolithic reference: `study engagement`, "
+                                   "the engagement peaks over tooth landing x crank phase"),
 }
 
 

@@ -317,6 +317,11 @@ def summarise(series: np.ndarray, engine: str, macro_step_s: float, wall_time_s:
     phase rows (``peaks_from`` says which).
     ``lockup_impulse_nm``: gear2's momentum jump at the merge divided by the exchange step,
     not a torque (about 0: the merge happens at zero relative speed on the flank).
+    ``initial_crank_angle_rad``: the crank phase at t = 0 (first row's engine angle, wrapped);
+    ``sync_cone_torque_nm``: the synchronising torque of eq. 4, the median |cone torque| of
+    the rows blocking with the cone slipping (f_d F R_C / sin alpha at the sleeve force, plus
+    the viscous part); ``peak_ring_bump_torque_nm``: the peak of ``peak_sync_torque_nm``'s
+    window, which the ring-contact bump sets (its old name kept).
     """
     impulse = series["lockup_impulse_nm"]
 
@@ -351,6 +356,8 @@ def summarise(series: np.ndarray, engine: str, macro_step_s: float, wall_time_s:
             "peak_piston_force_n": peak(series["piston_force_n"]),
             "peaks_from": "exchange-step means",
         }
+    phase = series["phase"]
+    slipping = (phase == BLOCKING) & ~series["cone_stuck"]
     return {
         "engine": engine,
         "sim_time_s": float(series["time_s"][-1]),
@@ -360,6 +367,14 @@ def summarise(series: np.ndarray, engine: str, macro_step_s: float, wall_time_s:
         "stick_slip_episodes": stick_slip_episodes(series),
         **peaks,
         "lockup_impulse_nm": float(np.max(impulse)) if len(impulse) else 0.0,
+        # what the run was: the crank phase at t = 0 (the engine angle of the first row)
+        "initial_crank_angle_rad": float(series["crank_angle_rad"][0]) if len(series) else 0.0,
+        # the synchronising torque of eq. 4 (cone slipping, sleeve blocked at the ring: median of
+        # the rows' cone torque), apart from the ring-contact bump's peak (peak_sync_torque_nm,
+        # kept under its old name too)
+        "sync_cone_torque_nm": float(np.median(np.abs(series["cone_torque_nm"][slipping])))
+        if np.any(slipping) else 0.0,
+        "peak_ring_bump_torque_nm": peaks["peak_sync_torque_nm"],
     }
 
 

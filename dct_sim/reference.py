@@ -33,19 +33,64 @@ def write_result(result, out: Path) -> dict:
     return summary
 
 
-def format_summary(summary: dict) -> str:
+def run_context(config, summary: dict) -> dict:
+    """What a single run's summary line needs beyond the summary: the run's tooth landing
+    offset (``config``'s; None when the configuration is not known) and the shipped
+    engagement study that covers the run (``dct_sim.study.engagement.covering_study``)."""
+    if config is None:
+        return {"landing_offset_rad": None, "study": None}
+    from dct_sim.study.engagement import covering_study
+    return {"landing_offset_rad": config.synchroniser.chamfer.hub_initial_offset_rad,
+            "study": covering_study(config, summary["engine"], summary["macro_step_s"])}
+
+
+def engagement_lines(summary: dict, context: dict | None = None) -> list[str]:
+    """The engagement torque line: this run's figure, named as one landing and crank phase of a
+    distribution, and the p95 of that distribution when a study covers the run."""
+    import math
+    context = context or {}
+    off = context.get("landing_offset_rad")
+    where = "landing offset " + ("not recorded" if off is None else f"{off * 1e3:+.2f} mrad")
+    crank = summary.get("initial_crank_angle_rad")
+    if crank is not None:
+        where += f", crank phase {math.degrees(crank):.1f} deg" + \
+            (" (no effect: mean engine)" if summary.get("engine") == "mean" else "")
+    lines = [f"  peak engagement torque {summary['peak_engagement_torque_nm']:.1f} Nm "
+             f"(dog-flank impact) at this landing: {where}"]
+    study = context.get("study")
+    if study:
+        q = study["quantities"]["engagement_torque_nm"]
+        lo, hi = q["p95_ci95"]
+        lines.append(f"                         p95 over landings {q['p95']:.0f} Nm [{lo:.0f}, {hi:.0f}], "
+                     f"worst {q['worst']:.0f} Nm ({study['landings']} landings x "
+                     f"{study['crank_phases']} crank phases), see `dct-sim study engagement`")
+    else:
+        lines.append("                         one landing of a distribution: for its p95 over "
+                     "landings see `dct-sim study engagement`")
+    return lines
+
+
+def format_summary(summary: dict, context: dict | None = None) -> str:
+    """The summary as text; ``context`` (:func:`run_context`) names the run's landing offset
+    and the study that covers it."""
     lines = [f"engine {summary['engine']}, {summary['sim_time_s'] * 1e3:.1f} ms simulated in "
              f"{summary['wall_time_s']:.2f} s wall (exchange step {summary['macro_step_s']:g} s)"]
     for key, value in summary["events"].items():
         shown = "never" if value is None else f"{value * 1e3:8.2f} ms"
         lines.append(f"  {key:22s} {shown}")
     lines.append(f"  stick-slip episodes    {summary['stick_slip_episodes']}")
-    lines.append(f"  peak sync torque       {summary['peak_sync_torque_nm']:.1f} Nm (cone, sleeve at the ring)")
+    if "sync_cone_torque_nm" in summary:
+        lines.append(f"  sync torque (eq. 4)    {summary['sync_cone_torque_nm']:.2f} Nm (cone slipping, "
+                     "sleeve blocked at the ring: median)")
+        lines.append(f"  ring-bump torque       {summary['peak_ring_bump_torque_nm']:.1f} Nm (peak, cone + "
+                     "chamfer, as the sleeve strikes the ring)")
+    else:
+        lines.append(f"  peak sync torque       {summary['peak_sync_torque_nm']:.1f} Nm (cone, sleeve at the ring)")
     if "peaks_from" in summary:
         lines.append(f"  peaks from             {summary['peaks_from']}")
     if "peak_engagement_torque_nm" in summary:
         lines.append(f"  peak indexing torque   {summary['peak_indexing_torque_nm']:.1f} Nm (gear chamfers)")
-        lines.append(f"  peak engagement torque {summary['peak_engagement_torque_nm']:.1f} Nm (dog-flank impact)")
+        lines.extend(engagement_lines(summary, context))
         lines.append(f"  peak contact force     {summary['peak_ring_contact_force_n']:.0f} N at the ring, "
                      f"{summary['peak_hub_contact_force_n']:.0f} N at the gear (second bump)")
         lines.append(f"  peak piston force      {summary['peak_piston_force_n']:.0f} N")
@@ -84,6 +129,6 @@ def run(args) -> int:
     except FloatingPointError as err:
         raise UserError(f"numerical failure: {err}", code=3) from None
     summary = write_result(result, out)
-    print(format_summary(summary))
+    print(format_summary(summary, run_context(config, summary)))
     print(f"wrote {out / 'timeseries.npz'} and {out / 'summary.json'}")
     return 0 if summary["events"]["lockup_s"] is not None else 1

@@ -981,7 +981,8 @@ def _report(args, nodes, codes, status, out, engine, h, wall, summary_path, log_
             "lateness_p50_s": status.lateness_p50_s, "lateness_p99_s": status.lateness_p99_s,
             "lateness_max_s": status.lateness_max_s,
             "sched_fifo_priority": args.sched_fifo}
-    print(format_summary(summary))
+    from dct_sim.bags.summary import recorded_context
+    print(format_summary(summary, recorded_context(out, summary)))
     print(f"  TCU                    {summary['tcu']}")
     if args.realtime and status is not None:
         rt = summary["realtime"]

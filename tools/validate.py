@@ -253,8 +253,9 @@ def crank_phase_section(cfg, out, n=24):
                 f"{summ['peak_hub_contact_force_n']:.0f} |\n")
     out.write(row("mean engine (any)", base))
     sums = []
-    for k in range(n):
-        phase = k * math.pi / n
+    from dct_sim.analysis.engagement import crank_phases
+    for phase in crank_phases(n):
+        phase = float(phase)
         summ = simulate(cfg.replace_scenario(initial_crank_angle_rad=phase), "harmonic").summary()
         sums.append(summ)
         out.write(row(f"{math.degrees(phase):.1f}", summ))

@@ -111,6 +111,27 @@ def _plant_topic() -> str:
     return T.PLANT_STATE
 
 
+def recorded_context(path, summary: dict) -> dict:
+    """``dct_sim.reference.run_context`` of the bag's run: its configuration is the scenario
+    file the bag's metadata names (``config_file``), if that file still loads to the recorded
+    ``config_sha256``; else the landing offset is not known (None)."""
+    from dct_sim.reference import run_context
+    config = None
+    try:
+        from dct_sim.bags.metadata import BagMetadata
+        from dct_sim.config import load_config
+        from dct_sim.study.definition import config_digest
+        p = os.fspath(path)
+        custom = BagMetadata.load(os.path.dirname(p) if p.endswith(".mcap") else p).custom_data or {}
+        if custom.get("config_file"):
+            loaded = load_config(custom["config_file"])
+            if config_digest(loaded) == custom.get("config_sha256"):
+                config = loaded
+    except Exception:   # noqa: BLE001  (no metadata, file gone or changed: landing not known)
+        config = None
+    return run_context(config, summary)
+
+
 def format_text(result: BagSummary, path) -> str:
     """The lines ``dct-sim run`` prints, then the bag's run, TCU and completeness."""
     from dct_sim.reference import format_summary
@@ -118,7 +139,7 @@ def format_text(result: BagSummary, path) -> str:
     unknown_wall = s.get("wall_time_s") is None
     if unknown_wall:
         s["wall_time_s"] = float("nan")
-    text = format_summary(s)
+    text = format_summary(s, recorded_context(path, result.summary))
     if unknown_wall:
         text = text.replace("in nan s wall", "(wall time not recorded)")
     text += (f"\n  bag                    {path}, run {result.run_id}, {result.steps} steps, "
