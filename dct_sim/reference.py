@@ -59,7 +59,7 @@ def engagement_lines(summary: dict, context: dict | None = None) -> list[str]:
              f"(dog-flank impact) at this landing: {where}"]
     study = context.get("study")
     if study:
-        q = study["quantities"]["engagement_torque_nm"]
+        q = study["engagement_torque_nm"]
         lo, hi = q["p95_ci95"]
         lines.append(f"                         p95 over landings {q['p95']:.0f} Nm [{lo:.0f}, {hi:.0f}], "
                      f"worst {q['worst']:.0f} Nm ({study['landings']} landings x "

@@ -463,11 +463,96 @@ def engagement_conditioning(cfg, out, m, default_steps, halved_steps):
             last = f"{rel * 100:.2f} %" if label == "halved" else "-"
             out.write(f"| {engine} | {label} | {w:.1f} | {np.median(t):.1f} | {t.min():.1f} | {last} |\n")
         m[f"engagement_worst_nm_{engine}"] = worst[0]
-    out.write(f"\nThe worst case, {m['engagement_worst_nm_mean']:.0f} Nm (mean engine) and "
-              f"{m['engagement_worst_nm_harmonic']:.0f} Nm (harmonic), is the figure to set beside the paper's "
-              "'over 300 Nm'; its change under step halving is the Checks table's convergence check of the "
-              "engagement torque. The single run's figure stays in the summaries, as that run's outcome.\n\n")
+    out.write(f"\nThe worst case over these {n} landings at the shipped crank phase, "
+              f"{m['engagement_worst_nm_mean']:.0f} Nm (mean engine) and "
+              f"{m['engagement_worst_nm_harmonic']:.0f} Nm (harmonic), is step-converged: its change under "
+              "step halving is the Checks table's convergence check of the engagement torque. It is still "
+              "a small sample of one crank phase: over landing x crank phase together (next subsection) "
+              "the worst case is higher, and it is that distribution's p95 and worst case, with their "
+              "intervals, that stand beside the paper's 'over 300 Nm'. The single run's figure stays in "
+              "the summaries as that run's outcome, named so (`dct-sim run` and `dct-sim summary` print "
+              "'at this landing: landing offset ..., crank phase ...' and the study's p95).\n\n")
     m["engagement_worst_change"] = change
+
+
+def engagement_study_section(out, where=None):
+    """The engagement over tooth landing x crank phase (`dct-sim study engagement`): the
+    statistics with their intervals, their convergence in the sample and in the steps, read from
+    the summaries the command wrote (docs/engagement_study/, each naming its command)."""
+    import json
+    from dct_sim.study import engagement as es
+    where = es.SHIPPED_DIR if where is None else where
+    studies = {}
+    for engine in ("harmonic", "mean"):
+        for halved in (False, True):
+            path = where / f"{engine}{'_steps_halved' if halved else ''}.json"
+            if path.exists():
+                studies[engine, halved] = json.loads(path.read_text())
+    if not studies:
+        return
+    out.write("### The engagement as a distribution over tooth landing x crank phase
+
+")
+    out.write("One run's peaks are one sample: where the sleeve teeth land on the dog teeth "
+              f"(`{es.eg.LANDING_KEY}`, "
+              "`dct_sim.analysis.engagement.landing_offsets`: the mid-points of N equal cells of one "
+              "hub pitch) and the crank phase at t = 0 (`scenario.initial_crank_angle_rad`, "
+              "`dct_sim.analysis.engagement.crank_phases`: k pi / M over one firing interval) are "
+              "chance. `dct-sim study engagement` runs the monolith over the N x M grid and reports "
+              "each peak's median, p95, p99 and worst case with 95 % percentile-bootstrap intervals "
+              "(grid points resampled with replacement; the worst case's interval is one-sided, its "
+              "upper end the sample's maximum: it says how much the worst case rests on a few points, "
+              "not how much higher the true one may be). The mean engine's torque does not depend on "
+              "the crank phase, so its grid is landings only. Figures from the summary.json each "
+              "command wrote (docs/engagement_study/; heat maps and distributions: "
+              "[harmonic.png](engagement_study/harmonic.png)).\n\n")
+    out.write("| engine | grid | quantity | median | p95 | p99 | worst |\n|---|---|---|---|---|---|---|\n")
+    for (engine, halved), st in studies.items():
+        if halved:
+            continue
+        for q in es.QUANTITIES:
+            s = st[q]
+            cells = [f"{s[k]:.1f} [{s[k + '_ci95'][0]:.1f}, {s[k + '_ci95'][1]:.1f}]"
+                     for k in ("median", "p95", "p99", "worst")]
+            out.write(f"| {engine} | {st['landings']} x {st['crank_phases']} | {es.LABELS[q]} | "
+                      + " | ".join(cells) + " |\n")
+    out.write("\nCommands and wall time (2 local workers, on this shared 2-core machine):\n\n")
+    for (engine, halved), st in studies.items():
+        out.write(f"- `.venv/bin/{st['command']}`: {st['runs']} runs, {st['wall_time_s']:.0f} s"
+                  + (f" ({st['runs_failed']} failed)" if st["runs_failed"] else "") + "\n")
+    out.write("\n**Convergence in the sample.** Each half grid (every other landing; every other crank "
+              "phase) against the whole: the whole grid doubles the half's sample. *within*: the half "
+              "grid's figure lies inside the whole grid's 95 % interval, i.e. doubling the sample moved "
+              "it by less than the interval.\n\n")
+    out.write("| engine | quantity | half grid | p95: half -> whole | within | worst: half -> whole | within |\n"
+              "|---|---|---|---|---|---|---|\n")
+    for (engine, halved), st in studies.items():
+        if halved:
+            continue
+        for q in es.QUANTITIES:
+            full = st[q]
+            for name, c in full["convergence"].items():
+                cells = []
+                for k in ("p95", "worst"):
+                    rel = c[f"{k}_change"] / full[k] * 100 if full[k] else 0.0
+                    cells += [f"{c[k]:.1f} -> {full[k]:.1f} ({rel:+.1f} %)",
+                              "yes" if c[f"{k}_within"] else "NO"]
+                out.write(f"| {engine} | {q} | {name.replace('_', ' ')} ({c['n']} of {full['n']}) | "
+                          + " | ".join(cells) + " |\n")
+    out.write("\n**Convergence in the steps.** Every step halved (`--steps-halved`: the exchange step and "
+              "the internal ones, `SimConfig.with_internal_steps_scaled(0.5)`), the same grid, change "
+              "against the default steps (`--compare`). Target: p95 and worst case < 5 %.\n\n")
+    out.write("| engine | quantity | median | p95 | p99 | worst | p95 and worst < 5 % |\n"
+              "|---|---|---|---|---|---|---|\n")
+    for (engine, halved), st in studies.items():
+        if not halved or "compared_with" not in st:
+            continue
+        for q, ch in st["compared_with"]["relative_change"].items():
+            ok = abs(ch["p95"]) < 0.05 and abs(ch["worst"]) < 0.05
+            out.write(f"| {engine} | {q} | " + " | ".join(f"{ch[k] * 100:+.2f} %" for k in
+                                                        ("median", "p95", "p99", "worst"))
+                      + f" | {'yes' if ok else 'NO'} |\n")
+    out.write("\n")
 
 
 def coupling_section(cfg, out):
@@ -534,6 +619,7 @@ def write_document(cfg, args):
     crank_phase_section(cfg, out)
     fitted_section(cfg, out)
     convergence_section(cfg, out, m)
+    engagement_study_section(out)
     coupling_section(cfg, out)
     checks_out = io.StringIO()
     checks = checks_section(m, checks_out)

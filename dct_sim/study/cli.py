@@ -163,7 +163,8 @@ def run(args) -> int:
         "bootstrap": {"resamples": args.resamples, "seed": args.seed, "level": eg.CI_LEVEL,
                       "method": "percentile, resampling grid points with replacement"},
         "wall_time_s": round(wall, 2), "workers": workers,
-        "quantities": stats,
+        "quantities": list(es.QUANTITIES),
+        **stats,                # per quantity: median, p95, p99, worst, their *_ci95, convergence
     }
     summary["converged_in_sample"] = es.converged(summary)
     changes = None

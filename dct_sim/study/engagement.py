@@ -10,7 +10,8 @@ of ``dct_sim.cosim.summarise``) the statistics of ``dct_sim.analysis.engagement.
 (median, p95, p99, worst, each with its 95 % bootstrap interval), and their convergence in the
 sample: each half grid (every other landing, every other crank phase) against the whole.
 
-Output directory (:func:`write_outputs`): ``summary.json`` (:func:`study_summary`),
+Output directory: ``summary.json`` (the grid, steps, command and wall time, and per quantity
+of :data:`QUANTITIES` at the top level the statistics of :func:`study_summary`),
 ``grid.parquet`` (one row per grid point), ``engagement.png`` (heat maps over landing x crank
 phase and the distributions).
 """
@@ -109,7 +110,7 @@ def study_summary(rows: list[dict], n_landings: int, n_phases: int, resamples: i
 
 def converged(summary: dict, stats=("p95", "worst")) -> bool:
     """Every half grid of every quantity within the whole grid's interval for ``stats``."""
-    return all(c[f"{s}_within"] for q in QUANTITIES for c in summary["quantities"][q]
+    return all(c[f"{s}_within"] for q in QUANTITIES for c in summary[q]
                ["convergence"].values() for s in stats)
 
 
@@ -118,7 +119,7 @@ def compare(summary: dict, baseline: dict) -> dict:
     summary.json of the same grid, e.g. at the halved steps against the default ones)."""
     out = {}
     for q in QUANTITIES:
-        a, b = summary["quantities"][q], baseline["quantities"][q]
+        a, b = summary[q], baseline[q]
         out[q] = {s: (a[s] - b[s]) / b[s] if b[s] else (0.0 if a[s] == b[s] else math.inf)
                   for s in ("median", "p95", "p99", "worst")}
     return out
@@ -130,7 +131,7 @@ def table(summary: dict) -> str:
     """The statistics as a text table (what the command prints)."""
     lines = [f"{'quantity':44s} {'median':>22s} {'p95':>22s} {'p99':>22s} {'worst':>22s}"]
     for q in QUANTITIES:
-        s = summary["quantities"][q]
+        s = summary[q]
         cells = [f"{s[k]:8.1f} [{s[k + '_ci95'][0]:6.1f},{s[k + '_ci95'][1]:6.1f}]"
                  for k in ("median", "p95", "p99", "worst")]
         lines.append(f"{LABELS[q]:44s} " + " ".join(f"{c:>22s}" for c in cells))
@@ -142,8 +143,8 @@ def table(summary: dict) -> str:
 def convergence_lines(summary: dict) -> list[str]:
     lines = []
     for q in QUANTITIES:
-        for name, c in summary["quantities"][q]["convergence"].items():
-            full = summary["quantities"][q]
+        for name, c in summary[q]["convergence"].items():
+            full = summary[q]
             parts = []
             for s in ("p95", "worst"):
                 lo, hi = full[f"{s}_ci95"]
@@ -202,7 +203,7 @@ def write_figure(path: Path, rows: list[dict], summary: dict, n_landings: int,
         ax.set_xlabel("crank phase at t = 0 (deg)", fontsize=7)
         ax.set_ylabel("landing offset (mrad)", fontsize=7)
         ax.tick_params(labelsize=7)
-        s = summary["quantities"][q]
+        s = summary[q]
         ax = axes[1, col]
         v = values(rows, q)
         ax.hist(v, bins=min(40, max(5, len(v) // 10)), color="0.6")
@@ -234,7 +235,8 @@ def read_summary(path: Path) -> dict:
     if p.is_dir():
         p = p / SUMMARY_FILE
     data = json.loads(p.read_text())
-    if not isinstance(data, dict) or data.get("schema") != SCHEMA:
+    if not isinstance(data, dict) or data.get("schema") != SCHEMA or \
+            not all(isinstance(data.get(q), dict) for q in QUANTITIES):
         raise ValueError(f"{p}: not a summary.json of dct-sim study engagement")
     return data
 
@@ -252,8 +254,8 @@ def comparable_digest(config) -> str:
 #: the studies of the shipped scenario, one per engine, as the command wrote them (their
 #: ``command`` field; docs/VALIDATION.md); a single run's summary quotes the p95 of the one that
 #: covers the run
-_DOCS = Path(__file__).resolve().parent.parent.parent / "docs"
-SHIPPED_STUDIES = (_DOCS / "engagement_study_harmonic.json", _DOCS / "engagement_study_mean.json")
+SHIPPED_DIR = Path(__file__).resolve().parent.parent.parent / "docs" / "engagement_study"
+SHIPPED_STUDIES = (SHIPPED_DIR / "harmonic.json", SHIPPED_DIR / "mean.json")
 
 
 def covering_study(config, engine: str, exchange_step_s: float,
