@@ -490,9 +490,7 @@ def engagement_study_section(out, where=None):
                 studies[engine, halved] = json.loads(path.read_text())
     if not studies:
         return
-    out.write("### The engagement as a distribution over tooth landing x crank phase
-
-")
+    out.write("### The engagement as a distribution over tooth landing x crank phase\n\n")
     out.write("One run's peaks are one sample: where the sleeve teeth land on the dog teeth "
               f"(`{es.eg.LANDING_KEY}`, "
               "`dct_sim.analysis.engagement.landing_offsets`: the mid-points of N equal cells of one "
@@ -516,7 +514,19 @@ def engagement_study_section(out, where=None):
                      for k in ("median", "p95", "p99", "worst")]
             out.write(f"| {engine} | {st['landings']} x {st['crank_phases']} | {es.LABELS[q]} | "
                       + " | ".join(cells) + " |\n")
-    out.write("\nCommands and wall time (2 local workers, on this shared 2-core machine):\n\n")
+    for (engine, halved), st in studies.items():
+        if halved:
+            continue
+        e, r = st["engagement_torque_nm"], st["ring_contact_force_n"]
+        out.write(f"\n{engine.capitalize()} engine: the engagement torque's p95 over the {st['runs']} runs is "
+                  f"{e['p95']:.0f} Nm and its worst case {e['worst']:.0f} Nm (median {e['median']:.0f} Nm); "
+                  "a single run's figure (section 2) is one sample of this distribution."
+                  + (" The ring-contact bump is the same in every run: it comes before the landing or the "
+                     "crank phase can matter." if r["median"] == r["worst"] else "")
+                  + (f" {st['runs_without_lockup']} runs did not lock up." if st["runs_without_lockup"] else "")
+                  + "\n")
+    out.write("\nCommands and wall time of the runs (2 local workers, on this shared 2-core machine; the "
+              "command's start-up, statistics and figure add a few seconds):\n\n")
     for (engine, halved), st in studies.items():
         out.write(f"- `.venv/bin/{st['command']}`: {st['runs']} runs, {st['wall_time_s']:.0f} s"
                   + (f" ({st['runs_failed']} failed)" if st["runs_failed"] else "") + "\n")
@@ -539,6 +549,14 @@ def engagement_study_section(out, where=None):
                               "yes" if c[f"{k}_within"] else "NO"]
                 out.write(f"| {engine} | {q} | {name.replace('_', ' ')} ({c['n']} of {full['n']}) | "
                           + " | ".join(cells) + " |\n")
+    outside = [f"{engine} {q} {k} ({name.replace('_', ' ')})" for (engine, halved), st in studies.items()
+               if not halved for q in es.QUANTITIES for name, c in st[q]["convergence"].items()
+               for k in ("p95", "worst") if not c[f"{k}_within"]]
+    out.write("\n" + ("Doubling the sample moves every p95 and worst case by less than its interval."
+                      if not outside else
+                      "Doubling the sample moves every p95 and worst case by less than its interval except: "
+                      + "; ".join(outside) + " (the worst case's one-sided interval is narrow; the change "
+                      "is in the table).") + "\n")
     out.write("\n**Convergence in the steps.** Every step halved (`--steps-halved`: the exchange step and "
               "the internal ones, `SimConfig.with_internal_steps_scaled(0.5)`), the same grid, change "
               "against the default steps (`--compare`). Target: p95 and worst case < 5 %.\n\n")
@@ -552,6 +570,14 @@ def engagement_study_section(out, where=None):
             out.write(f"| {engine} | {q} | " + " | ".join(f"{ch[k] * 100:+.2f} %" for k in
                                                         ("median", "p95", "p99", "worst"))
                       + f" | {'yes' if ok else 'NO'} |\n")
+    moved = [abs(ch[k]) for (engine, halved), st in studies.items() if halved and "compared_with" in st
+             for ch in st["compared_with"]["relative_change"].values() for k in ("p95", "worst")]
+    if moved:
+        out.write(f"\nWhere one run's engagement torque moves by up to tens of percent from one step level to "
+                  f"the next (the tables above), the distribution's p95 and worst case move by at most "
+                  f"{max(moved) * 100:.1f} % when every step is halved"
+                  + (": within the 5 % target." if max(moved) < 0.05 else ": NOT within the 5 % target.")
+                  + "\n")
     out.write("\n")
 
 

@@ -210,6 +210,8 @@ def _argv(args) -> list[str]:
         a.append(f"--config {args.config}")
     if args.steps_halved:
         a.append("--steps-halved")
+    if args.compare:
+        a.append(f"--compare {args.compare}")
     if args.resamples != 2000 or args.seed:
         a.append(f"--resamples {args.resamples} --seed {args.seed}")
     return a + [f"--out {args.out}"]
