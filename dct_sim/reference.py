@@ -61,9 +61,10 @@ def engagement_lines(summary: dict, context: dict | None = None) -> list[str]:
     if study:
         q = study["engagement_torque_nm"]
         lo, hi = q["p95_ci95"]
+        grid = f"{study['landings']} landings" + (f" x {study['crank_phases']} crank phases"
+                                                  if study["crank_phases"] > 1 else "")
         lines.append(f"                         p95 over landings {q['p95']:.0f} Nm [{lo:.0f}, {hi:.0f}], "
-                     f"worst {q['worst']:.0f} Nm ({study['landings']} landings x "
-                     f"{study['crank_phases']} crank phases), see `dct-sim study engagement`")
+                     f"worst {q['worst']:.0f} Nm ({grid}), see `dct-sim study engagement`")
     else:
         lines.append("                         one landing of a distribution: for its p95 over "
                      "landings see `dct-sim study engagement`")

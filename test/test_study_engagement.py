@@ -178,3 +178,32 @@ def test_summary_names_the_landing_crank_phase_and_both_sync_torques(small_study
     assert es.covering_study(moved, "harmonic", summ["macro_step_s"], [out / "summary.json"])
     ctx = run_context(cfg, summ)
     assert ctx["landing_offset_rad"] == cfg.synchroniser.chamfer.hub_initial_offset_rad
+
+
+def test_a_bags_summary_names_its_landing_from_the_recorded_config(tmp_path):
+    """`dct-sim summary` / `dct-sim run`: the landing offset is the recorded scenario file's
+    (metadata config_file, if it still loads to config_sha256), and the shipped study of the
+    run's engine and step is quoted; a changed or missing file: the landing is not known."""
+    from dct_sim.bags.metadata import BagMetadata
+    from dct_sim.bags.summary import recorded_context
+    from dct_sim.config import default_scenario_path
+    from dct_sim.reference import format_summary
+    from dct_sim.study.definition import config_digest
+    cfg = load_config()
+    summ = simulate(cfg, "mean").summary()
+    good = {"config_file": str(default_scenario_path()), "config_sha256": config_digest(cfg)}
+    for name, custom in (("good", good), ("changed", dict(good, config_sha256="0" * 64)),
+                         ("none", {})):
+        (tmp_path / name).mkdir()
+        BagMetadata(topics=[], files=[], custom_data=custom).write(tmp_path / name)
+    ctx = recorded_context(tmp_path / "good", summ)
+    assert ctx["landing_offset_rad"] == cfg.synchroniser.chamfer.hub_initial_offset_rad
+    shipped = es.read_summary(es.SHIPPED_DIR / "mean.json")
+    assert ctx["study"] == shipped and shipped["command"].startswith("dct-sim study engagement")
+    text = format_summary(summ, ctx)
+    p95 = shipped["engagement_torque_nm"]["p95"]
+    assert f"p95 over landings {p95:.0f} Nm" in text and f"({shipped['landings']} landings)" in text
+    for name in ("changed", "none"):
+        ctx = recorded_context(tmp_path / name, summ)
+        assert ctx == {"landing_offset_rad": None, "study": None}
+        assert "landing offset not recorded" in format_summary(summ, ctx)

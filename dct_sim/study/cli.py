@@ -156,7 +156,7 @@ def run(args) -> int:
         "exchange_step_s": steps["scenario.exchange_step_s"],
         "steps": steps,
         "config": args.config or "config/scenario_paper.yaml (default)",
-        "config_digest": es.comparable_digest(config),
+        "config_digest": es.comparable_digest(config), "model_digest": es.model_digest(),
         "landing_key": eg.LANDING_KEY, "crank_key": eg.CRANK_KEY,
         "landing_offsets_rad": [float(x) for x in eg.landing_offsets(config, args.landings)],
         "crank_phases_rad": [float(x) for x in eg.crank_phases(args.crank_phases)],

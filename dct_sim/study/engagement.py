@@ -243,6 +243,17 @@ def read_summary(path: Path) -> dict:
 
 # ------------------------------------------------- the study a single run is set beside
 
+def model_digest() -> str:
+    """sha256 of the model's sources (dct_sim/physics/*.py and dct_sim/cosim.py): a study
+    recorded with another model is not quoted beside a run of this one."""
+    import hashlib
+    pkg = Path(__file__).resolve().parent.parent
+    h = hashlib.sha256()
+    for path in sorted((pkg / "physics").glob("*.py")) + [pkg / "cosim.py"]:
+        h.update(path.name.encode() + b"\0" + path.read_bytes())
+    return h.hexdigest()
+
+
 def comparable_digest(config) -> str:
     """The configuration's digest with landing offset and crank phase set to 0: the same for
     every run that a study over landings and crank phases covers."""
@@ -262,7 +273,8 @@ def covering_study(config, engine: str, exchange_step_s: float,
                    paths: Iterable[Path] | None = None) -> dict | None:
     """The first study summary of ``paths`` (default :data:`SHIPPED_STUDIES`) that covers a run
     of ``config`` with ``engine`` at ``exchange_step_s``: the same configuration but for
-    landing offset and crank phase, the same engine and steps. None if none does."""
+    landing offset and crank phase, the same engine and steps, the same model sources
+    (:func:`model_digest`). None if none does."""
     try:
         digest = comparable_digest(config)
     except Exception:   # noqa: BLE001  (a configuration no study could cover)
@@ -276,6 +288,7 @@ def covering_study(config, engine: str, exchange_step_s: float,
         if (study.get("engine") == engine and not study.get("steps_halved")
                 and isinstance(step, (int, float)) and exchange_step_s is not None
                 and abs(step - exchange_step_s) <= 1e-9 * step
-                and study.get("config_digest") == digest):
+                and study.get("config_digest") == digest
+                and study.get("model_digest") == model_digest()):
             return study
     return None
