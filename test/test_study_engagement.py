@@ -120,6 +120,9 @@ def test_small_study_parquet_rows_are_the_monoliths_runs(small_study):
     (["--workers", "0"], "--workers 0"),
     (["--resamples", "5"], "--resamples 5"),
     (["--compare", "/nonexistent/study"], "--compare /nonexistent/study"),
+    (["--set", "synchroniser.contact.hub_stiffnes_n_m=1"], "did you mean synchroniser.contact.hub_stiffness_n_m"),
+    (["--set", "synchroniser.contact.hub_stiffness_n_m=-1"], "hub_stiffness_n_m = -1"),
+    (["--set", "scenario.initial_crank_angle_rad=1"], "the study sets it"),
     (["--landings", "x"], "--landings: invalid int value"),
 ])
 def test_bad_arguments_one_line_exit_2(args, culprit, tmp_path):

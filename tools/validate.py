@@ -581,6 +581,42 @@ def engagement_study_section(out, where=None):
     out.write("\n")
 
 
+def contact_ranges_section(out, where=None):
+    """Contact parameters as ranges (tools/contact_ranges.py's tornado, from the file it wrote)."""
+    import json
+    from dct_sim.study import engagement as es
+    path = (es.SHIPPED_DIR if where is None else where) / "contact_ranges.json"
+    if not path.exists():
+        return
+    sys.path.insert(0, str(ROOT / "tools"))
+    import contact_ranges as cr
+    res = json.loads(path.read_text())
+    base = res["variants"][0]
+    out.write("### Contact parameters as ranges\n\n")
+    out.write("The contact stiffnesses and dampings of `synchroniser.contact` and the lumped sleeve mass are "
+              "set from physics (config/synchroniser.yaml gives each reason), not from the paper, and each is "
+              "uncertain by 2-3x. Each variant below is the same study as above on a "
+              f"{res['grid']} grid ({res['engine']} engine) with one value changed (`dct-sim study engagement "
+              "--set KEY=VALUE`, the damping kept when a stiffness changes, so the restitution changes too); "
+              "p95 and worst case of each peak and their change against the shipped values. The fork "
+              "is not modelled as a spring: the sleeve alone (0.35 kg, a fork compliant enough to decouple "
+              "fork, rod and piston at the impact) against the rigid lumped 0.8 kg brackets it. Command: "
+              f"`.venv/bin/python {res['command'].strip()}` ({res['wall_time_s']:.0f} s; each variant's "
+              "`dct-sim study engagement` command line is in docs/engagement_study/contact_ranges.json).\n\n")
+    out.write(cr.markdown(res) + "\n\n")
+    ranges = []
+    for q in es.QUANTITIES:
+        vals = [v[q]["p95"] for v in res["variants"]]
+        lo, hi = min(vals), max(vals)
+        top = max(res["variants"][1:], key=lambda v: abs(v[q]["p95"] - base[q]["p95"]))
+        ranges.append(f"{es.LABELS[q]}: p95 {lo:.0f} .. {hi:.0f} (shipped {base[q]['p95']:.0f}; "
+                      f"driven most by {top['name']})")
+    out.write("As ranges (p95 over the variants): " + "; ".join(ranges) + ". None of these is a figure "
+              "the paper gives: the ring-contact bump, the gear-chamfer bump and the indexing torque are "
+              "predictions of the contact model alone, and the engagement torque is set beside the "
+              "paper's 'over 300 Nm', which the paper itself calls numerical and step dependent.\n\n")
+
+
 def coupling_section(cfg, out):
     out.write("## 5. Coupling the actuator: tables, derivative, zero-order hold\n\n")
     out.write("Monolithic master (`dct_sim.cosim.simulate`, which the lockstep nodes reproduce bit for "
@@ -646,6 +682,7 @@ def write_document(cfg, args):
     fitted_section(cfg, out)
     convergence_section(cfg, out, m)
     engagement_study_section(out)
+    contact_ranges_section(out)
     coupling_section(cfg, out)
     checks_out = io.StringIO()
     checks = checks_section(m, checks_out)

@@ -42,6 +42,10 @@ def add_arguments(parser) -> None:
                    help="engine model (default harmonic: the crank phase matters only there)")
     p.add_argument("--config", default=None, metavar="FILE",
                    help="scenario file (default config/scenario_paper.yaml)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a configuration value for every grid point (repeatable; KEY as in "
+                        "dct-sim sweep, e.g. synchroniser.contact.hub_stiffness_n_m=3e8): the "
+                        "sensitivity of the distribution to it")
     p.add_argument("--steps-halved", action="store_true",
                    help="every step halved: the exchange step and the internal ones "
                         "(plant sub-steps, hydraulic sub-step)")
@@ -104,9 +108,10 @@ def run(args) -> int:
     from dct_sim.study import execute
     config_path = str(Path(args.config).resolve() if args.config else default_scenario_path())
     config = load_config(config_path)                  # a bad file: one line (ConfigError)
-    pts = es.grid_points(config, args.landings, args.crank_phases, args.steps_halved)
+    overrides = _overrides(args.set, config)
+    pts = es.grid_points(config, args.landings, args.crank_phases, args.steps_halved, overrides)
     from dct_sim.study.point import configure
-    configure(config, pts[0]["params"])                # the steps refused: one line, before the run
+    configure(config, pts[0]["params"])                # a value refused: one line, before the run
     workers = args.workers or execute.default_workers()
     print(f"dct-sim study engagement: {args.engine} engine, {args.landings} landings x "
           f"{args.crank_phases} crank phases = {len(pts)} runs"
@@ -152,11 +157,12 @@ def run(args) -> int:
         "engine": args.engine, "landings": args.landings, "crank_phases": args.crank_phases,
         "runs": len(pts), "runs_ok": len(ok), "runs_failed": len(failed), "runs_lost": lost,
         "runs_without_lockup": sum(1 for r in ok if r.get("events.lockup_s") is None),
-        "steps_halved": bool(args.steps_halved),
+        "steps_halved": bool(args.steps_halved), "overrides": overrides,
         "exchange_step_s": steps["scenario.exchange_step_s"],
         "steps": steps,
         "config": args.config or "config/scenario_paper.yaml (default)",
-        "config_digest": es.comparable_digest(config), "model_digest": es.model_digest(),
+        "config_digest": es.comparable_digest(configure(config, overrides) if overrides else config),
+        "model_digest": es.model_digest(),
         "landing_key": eg.LANDING_KEY, "crank_key": eg.CRANK_KEY,
         "landing_offsets_rad": [float(x) for x in eg.landing_offsets(config, args.landings)],
         "crank_phases_rad": [float(x) for x in eg.crank_phases(args.crank_phases)],
@@ -202,12 +208,38 @@ def run(args) -> int:
     return 1 if failed or lost else 0
 
 
+def _overrides(items: list[str], config) -> dict:
+    """``--set KEY=VALUE`` -> {key: value} (the sweep's key names and value parsing)."""
+    from dct_sim.analysis import engagement as eg
+    from dct_sim.study.definition import StudyError, check_key, parse_spec, sweepable_keys
+    known = sweepable_keys(config)
+    out = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        try:
+            if not sep or not key or not text.strip():
+                raise StudyError(f"{item!r}: expected KEY=VALUE")
+            check_key(key, known, "--set ")
+            if key in (eg.LANDING_KEY, eg.CRANK_KEY) or key.endswith("_sub_step_s") or \
+                    key == "scenario.exchange_step_s":
+                raise StudyError(f"--set {key}: the study sets it (grid or --steps-halved)")
+            values = parse_spec(key, text.strip()).values
+            if values is None or len(values) != 1:
+                raise StudyError(f"--set {item}: expected one value")
+        except StudyError as err:
+            raise UserError(str(err)) from None
+        out[key] = values[0]
+    return out
+
+
 def _argv(args) -> list[str]:
     """The options that decide the result, as a command line (recorded in summary.json)."""
     a = [f"--landings {args.landings}", f"--crank-phases {args.crank_phases}",
          f"--engine {args.engine}"]
     if args.config:
         a.append(f"--config {args.config}")
+    a += [f"--set {item}" for item in args.set]
     if args.steps_halved:
         a.append("--steps-halved")
     if args.compare:

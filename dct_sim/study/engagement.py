@@ -56,10 +56,11 @@ def step_params(config, halved: bool) -> dict[str, float]:
             "scenario.exchange_step_s": h}
 
 
-def grid_points(config, n_landings: int, n_phases: int, halved: bool = False) -> list[dict]:
+def grid_points(config, n_landings: int, n_phases: int, halved: bool = False,
+                overrides: dict | None = None) -> list[dict]:
     """The grid as study points (``{"point_id", "params", "landing_index", "phase_index"}``),
-    the crank phase varying fastest."""
-    steps = step_params(config, halved)
+    the crank phase varying fastest; ``overrides`` (configuration key -> value) in every point."""
+    steps = {**(overrides or {}), **step_params(config, halved)}
     pts = []
     for i, offset in enumerate(eg.landing_offsets(config, n_landings)):
         for j, phase in enumerate(eg.crank_phases(n_phases)):
@@ -286,6 +287,7 @@ def covering_study(config, engine: str, exchange_step_s: float,
             continue
         step = study.get("exchange_step_s")
         if (study.get("engine") == engine and not study.get("steps_halved")
+                and not study.get("overrides")
                 and isinstance(step, (int, float)) and exchange_step_s is not None
                 and abs(step - exchange_step_s) <= 1e-9 * step
                 and study.get("config_digest") == digest
