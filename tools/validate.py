@@ -600,10 +600,12 @@ def contact_ranges_section(out, where=None):
               "--set KEY=VALUE`, the damping kept when a stiffness changes, so the restitution changes too); "
               "p95 and worst case of each peak and their change against the shipped values. The fork "
               "is not modelled as a spring: the sleeve alone (0.35 kg, a fork compliant enough to decouple "
-              "fork, rod and piston at the impact) against the rigid lumped 0.8 kg brackets it. Command: "
+              "fork, rod and piston at the impact) against the rigid lumped 0.8 kg brackets it (the mass "
+              "changes the whole sleeve motion, the ring-contact bump included, not the impact alone). Command: "
               f"`.venv/bin/python {res['command'].strip()}` ({res['wall_time_s']:.0f} s; each variant's "
               "`dct-sim study engagement` command line is in docs/engagement_study/contact_ranges.json).\n\n")
-    out.write(cr.markdown(res) + "\n\n")
+    out.write(cr.markdown(res) + "\n\n(A smaller grid than the default study's, so its baseline differs "
+              "from the table above within the sampling; compare each variant with this baseline.)\n\n")
     ranges = []
     for q in es.QUANTITIES:
         vals = [v[q]["p95"] for v in res["variants"]]
