@@ -28,7 +28,7 @@ def add_arguments(parser) -> None:
         description="Run the monolith over a grid of tooth landing offsets (one hub pitch) x "
                     "crank phases at t = 0 (one firing interval) and report, for the engagement "
                     "(dog-flank) torque, the indexing torque and both contact-force bumps, the "
-                    "median, p95, p99 and worst case with 95 %% bootstrap intervals, and whether "
+                    "median, p95, p99 and worst case with 95 % bootstrap intervals, and whether "
                     "halving the sample moves p95 and the worst case by more than the interval "
                     "(docs/VALIDATION.md).")
     p.add_argument("--landings", type=int, default=DEFAULT_LANDINGS, metavar="N",

@@ -235,7 +235,10 @@ def read_summary(path: Path) -> dict:
     p = Path(path)
     if p.is_dir():
         p = p / SUMMARY_FILE
-    data = json.loads(p.read_text())
+    try:
+        data = json.loads(p.read_text())
+    except (ValueError, UnicodeDecodeError):
+        data = None
     if not isinstance(data, dict) or data.get("schema") != SCHEMA or \
             not all(isinstance(data.get(q), dict) for q in QUANTITIES):
         raise ValueError(f"{p}: not a summary.json of dct-sim study engagement")
