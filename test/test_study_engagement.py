@@ -201,12 +201,26 @@ def test_a_bags_summary_names_its_landing_from_the_recorded_config(tmp_path):
         BagMetadata(topics=[], files=[], custom_data=custom).write(tmp_path / name)
     ctx = recorded_context(tmp_path / "good", summ)
     assert ctx["landing_offset_rad"] == cfg.synchroniser.chamfer.hub_initial_offset_rad
-    shipped = es.read_summary(es.SHIPPED_DIR / "mean.json")
-    assert ctx["study"] == shipped and shipped["command"].startswith("dct-sim study engagement")
-    text = format_summary(summ, ctx)
-    p95 = shipped["engagement_torque_nm"]["p95"]
-    assert f"p95 over landings {p95:.0f} Nm" in text and f"({shipped['landings']} landings)" in text
+    assert ctx["study"] == es.covering_study(cfg, "mean", summ["macro_step_s"])
+    if ctx["study"] is not None:        # the shipped study is current (next test)
+        text = format_summary(summ, ctx)
+        p95 = ctx["study"]["engagement_torque_nm"]["p95"]
+        assert f"p95 over landings {p95:.0f} Nm" in text and "(192 landings)" in text
     for name in ("changed", "none"):
         ctx = recorded_context(tmp_path / name, summ)
         assert ctx == {"landing_offset_rad": None, "study": None}
         assert "landing offset not recorded" in format_summary(summ, ctx)
+
+
+def test_the_shipped_studies_are_of_this_model_and_configuration():
+    """docs/engagement_study/ holds what the commands of docs/VALIDATION.md write for the shipped
+    scenario; after a change to dct_sim/physics/, dct_sim/cosim.py or config/ the summaries stop
+    quoting them, and this test says to rerun them."""
+    cfg = load_config()
+    for path in es.SHIPPED_STUDIES:
+        s = es.read_summary(path)
+        stale = "rerun the commands of docs/VALIDATION.md section 4 into docs/engagement_study/"
+        assert s["model_digest"] == es.model_digest(), f"{path}: other model sources; {stale}"
+        assert s["config_digest"] == es.comparable_digest(cfg), f"{path}: other config; {stale}"
+        assert es.covering_study(cfg, s["engine"], cfg.scenario.exchange_step_s) == s
+        assert s["command"].startswith("dct-sim study engagement") and s["runs_failed"] == 0
