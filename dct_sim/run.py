@@ -41,6 +41,8 @@ STOP_GRACE_S = 2.0
 COMPOSED_STOP_GRACE_S = 8.0     # --compose: the container stops sim_clock, then lets the recorder close
 FIFO_NODES = ("engine", "actuator", "plant", "tcu", "sim_clock")
 MASTER_SILENCE_S = 5.0          # sim_clock publishes its status every 0.5 s
+MASTER_FIRST_STATUS_S = 60.0    # ... once it has started: under load (load average 20 on two
+                                # cores) its imports alone took over 5 s; stopped: named at once
 CRASH_SIGNALS = (signal.SIGSEGV, signal.SIGBUS, signal.SIGABRT, signal.SIGILL)
 DEAD_GRACE_S = 3.0              # a child exited: sim_clock (watching its pid) ends the run
 RUN_SETTLE_S = 0.05             # sim_clock's settle_s under `dct-sim run` (0.3 s by hand)
@@ -347,6 +349,8 @@ class StatusWatcher:
         """Seconds since sim_clock's last status, if more than ``limit_s`` (it publishes one
         every 0.5 s while waiting and running), else None."""
         quiet = now - self.heard
+        if self.last is None:              # not one status yet: still starting up
+            limit_s = max(limit_s, MASTER_FIRST_STATUS_S)
         return quiet if quiet > limit_s and self.final is None else None
 
     def close(self) -> None:
@@ -652,6 +656,8 @@ def run(args) -> int:
             for warning in watcher.foreign_news(time.monotonic()):
                 printer.say(warning)
             failure = _master_stuck(nodes, said_at)
+            if failure is None and watcher.first_running is None:
+                failure = _stopped_before_start(nodes)  # sim_clock names them once running
             if failure is not None:
                 break
             if not released and watcher.final is not None and \
@@ -810,6 +816,14 @@ def _stopped(name: str, nodes) -> str | None:
         return None
     why = process_state(child.pid)
     return f"process {child.pid} {why}" if why is not None and why != "exited" else None
+
+
+def _stopped_before_start(nodes) -> str | None:
+    """The failure if a node's process is stopped before any run began: sim_clock would only
+    find it missing (or never started) when its join timeout ran out."""
+    stopped = [f"{name} ({why} before the run started)" for name in nodes.children
+               if name != "sim_clock" and (why := _stopped(name, nodes)) is not None]
+    return "; ".join(stopped) or None
 
 
 def _master_stuck(nodes, said_at: list[float]) -> str | None:
