@@ -11,6 +11,9 @@ import importlib
 import os
 import sys
 
+from dct_sim.errors import UserError  # noqa: F401  (also dct_sim.cli.UserError, as before)
+from dct_sim.rosenv import default_ros_environment
+
 # name -> (module, one-line help). Later work adds its commands here.
 COMMANDS: dict[str, tuple[str, str]] = {
     "doctor": ("dct_sim.doctor", "check the installation: rclpy, rmw, messages, ament index, DDS scope"),
@@ -29,12 +32,6 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-class UserError(Exception):
-    """An error to report as one line with exit code ``code`` (default 2)."""
-
-    def __init__(self, message: str, code: int = 2):
-        super().__init__(message)
-        self.code = code
 
 
 def _parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
@@ -56,12 +53,6 @@ def _parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     return parser
 
 
-def default_ros_environment(env: dict | None = None) -> dict:
-    """DDS stays on this machine unless the user chose otherwise (``rosenv.apply_dds_defaults``)."""
-    from dct_sim.rosenv import apply_dds_defaults
-    env = os.environ if env is None else env
-    apply_dds_defaults(env)
-    return env
 
 
 def main(argv: list[str] | None = None) -> int:

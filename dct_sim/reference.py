@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dct_sim.cli import UserError
+from dct_sim.errors import UserError
 
 
 def add_arguments(parser) -> None:

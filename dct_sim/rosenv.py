@@ -184,7 +184,7 @@ def node_executable(name: str, env: Mapping[str, str] | None = None) -> Path:
 
 def _user_error_base() -> type[Exception]:
     try:
-        from dct_sim.cli import UserError
+        from dct_sim.errors import UserError
         return UserError
     except ImportError:   # pragma: no cover - cli is part of the package
         return RuntimeError
@@ -329,3 +329,10 @@ def skipped_domain_note(domain_id: int, ports: list[int]) -> str:
     shown = ", ".join(str(p) for p in ports[:4]) + (", ..." if len(ports) > 4 else "")
     return (f"ROS_DOMAIN_ID={domain_id} skipped: other DDS participants on it "
             f"(UDP ports {shown} in use; no dct_sim lock)")
+
+
+def default_ros_environment(env: dict | None = None) -> dict:
+    """DDS stays on this machine unless the user chose otherwise (:func:`apply_dds_defaults`)."""
+    env = os.environ if env is None else env
+    apply_dds_defaults(env)
+    return env

@@ -34,7 +34,7 @@ from pathlib import Path
 
 _T_IMPORT = time.monotonic()
 
-from dct_sim.cli import UserError  # noqa: E402
+from dct_sim.errors import UserError  # noqa: E402
 
 PARTICIPANTS = ("engine", "actuator", "plant", "tcu", "recorder")
 STOP_GRACE_S = 2.0

@@ -13,7 +13,7 @@ from __future__ import annotations
 import json
 import sys
 
-from dct_sim.cli import UserError
+from dct_sim.errors import UserError
 
 
 def add_arguments(parser) -> None:

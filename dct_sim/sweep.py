@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from dct_sim.cli import UserError
+from dct_sim.errors import UserError
 
 
 def add_arguments(parser) -> None:

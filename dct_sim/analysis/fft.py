@@ -32,7 +32,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from dct_sim.cli import UserError
+from dct_sim.errors import UserError
 
 # The paper's Table 2, open synchroniser (3rd engaged, 4th freewheeling) - used only when
 # dct_sim.analysis.eigen cannot be used, and then flagged as such.

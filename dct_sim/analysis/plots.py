@@ -23,7 +23,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from dct_sim.cli import UserError
+from dct_sim.errors import UserError
 
 PHASE_SHORT = {0: "neutral", 1: "detent", 2: "free fly", 3: "blocking", 4: "unblocking",
                5: "free fly hub", 6: "indexing", 7: "locked"}

@@ -19,7 +19,6 @@ bad arguments; 1 a bag that holds no readable run (as ``dct-sim summary``).
 """
 from __future__ import annotations
 
-import base64
 import dataclasses
 import math
 import sys
@@ -28,17 +27,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from dct_sim.cli import UserError
+from dct_sim.errors import UserError
 
-FIGURE_CAPTIONS = {
-    "fig06_sleeve_torque.png": "Figs. 6 / 9: sleeve displacement and synchroniser torque",
-    "fig07_speeds_slip.png": "Figs. 7 / 10: hub (gear2) and sleeve (sync2) speeds, slip speed",
-    "fig08_stick_slip.png": "Figs. 8 / 11: stick-slip at the end of speed synchronisation",
-    "fig12_relative_vibration.png": "Fig. 12: sleeve relative vibration, sync and indexing windows",
-    "fig13_spectra.png": "Fig. 13: spectra of the relative vibration, peaks and eigen-modes marked",
-    "fig14_spectra_below_500hz.png": "Fig. 14: spectra below 500 Hz, firing orders marked",
-}
-TIMELINE_PNG = "timeline.png"
+from dct_sim.analysis.report_html import FIGURE_CAPTIONS, TIMELINE_PNG, png_data_uri  # noqa: F401,E501
 
 
 @dataclasses.dataclass
@@ -243,10 +234,6 @@ def timeline_figure(phases, events: dict, end_s: float, out: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
-
-
-def png_data_uri(png: bytes) -> str:
-    return "data:image/png;base64," + base64.b64encode(png).decode("ascii")
 
 
 # ---------------------------------------------------------------------------- the command

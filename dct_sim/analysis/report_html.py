@@ -11,7 +11,25 @@ import html
 import json
 from typing import Any
 
-from dct_sim.analysis.report import FIGURE_CAPTIONS, TIMELINE_PNG, Report, png_data_uri
+import base64
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:                     # the data it renders (which imports this module)
+    from dct_sim.analysis.report import Report
+
+FIGURE_CAPTIONS = {
+    "fig06_sleeve_torque.png": "Figs. 6 / 9: sleeve displacement and synchroniser torque",
+    "fig07_speeds_slip.png": "Figs. 7 / 10: hub (gear2) and sleeve (sync2) speeds, slip speed",
+    "fig08_stick_slip.png": "Figs. 8 / 11: stick-slip at the end of speed synchronisation",
+    "fig12_relative_vibration.png": "Fig. 12: sleeve relative vibration, sync and indexing windows",
+    "fig13_spectra.png": "Fig. 13: spectra of the relative vibration, peaks and eigen-modes marked",
+    "fig14_spectra_below_500hz.png": "Fig. 14: spectra below 500 Hz, firing orders marked",
+}
+TIMELINE_PNG = "timeline.png"
+
+
+def png_data_uri(png: bytes) -> str:
+    return "data:image/png;base64," + base64.b64encode(png).decode("ascii")
 
 STYLE = """
 body { font-family: sans-serif; margin: 1.5em auto; max-width: 1100px; color: #222; }

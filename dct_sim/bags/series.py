@@ -35,7 +35,7 @@ _PLANT_SCALARS = ("sleeve_position_m", "sleeve_velocity_m_s", "sleeve_force_n", 
 _ACTUATOR_SCALARS = ("chamber1_pressure_pa", "chamber2_pressure_pa", "supply_pressure_pa",
                      "piston_force_n", "force_velocity_gradient_n_s_m", "engage_solenoid_on",
                      "release_solenoid_on")
-_TOPICS = (T.PLANT_STATE, T.ENGINE_OUTPUT, T.ACTUATOR_OUTPUT, T.TCU_COMMAND)
+_TOPICS = T.LOCKSTEP_DATA_TOPICS
 ENGINE_NAMES = {0: "mean", 1: "harmonic"}
 
 

@@ -96,7 +96,7 @@ class BagCheck:
     def last_complete_step(self) -> tuple[int, int, float | None] | None:
         """(run id, last step k with steps 0..k complete on all four topics, t_k in s) of
         the run with the most complete steps; None if no step is complete."""
-        from dct_sim.bags.series import _TOPICS
+        from dct_sim.topics import LOCKSTEP_DATA_TOPICS as _TOPICS
         best = None
         for run, per_topic in self.steps.items():
             n = 0
@@ -226,7 +226,7 @@ def _check_file(path: Path, check: BagCheck, decoders: dict) -> FileCheck:
 
     from dct_sim import topics as T
     from dct_sim.bags import cdr
-    from dct_sim.bags.series import _TOPICS as DATA_TOPICS
+    DATA_TOPICS = T.LOCKSTEP_DATA_TOPICS
 
     fc = FileCheck(path)
     name = path.as_posix()

@@ -726,7 +726,7 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
-    from dct_sim.cli import default_ros_environment
+    from dct_sim.rosenv import default_ros_environment
     from dct_sim.nodes.common import report_crashes
     default_ros_environment()
     report_crashes()

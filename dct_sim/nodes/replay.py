@@ -247,7 +247,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from dct_sim.cli import UserError
+    from dct_sim.errors import UserError
     try:
         res = replay(args.bag, rate=args.rate, loop=args.loop, topics=args.topics,
                      publish_clock=not args.no_clock, wait_subscribers_s=args.wait_subscribers,
@@ -266,7 +266,7 @@ def main(argv: list[str] | None = None) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    from dct_sim.cli import default_ros_environment
+    from dct_sim.rosenv import default_ros_environment
     default_ros_environment()
     argv = list(sys.argv if argv is None else argv)
     stop = {"sig": None}

@@ -13,7 +13,7 @@ import sys
 import time
 from pathlib import Path
 
-from dct_sim.cli import UserError
+from dct_sim.errors import UserError
 
 DEFAULT_LANDINGS, DEFAULT_PHASES = 48, 24
 MAX_POINTS = 100_000
