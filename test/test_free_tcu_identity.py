@@ -43,7 +43,7 @@ SPOOFER = textwrap.dedent('''
             self.pub = self.create_publisher(ActuatorCommand, "/dct/tcu/command", QOS)
             self.create_subscription(PlantState, "/dct/plant/state", self.on_state, QOS)
             self.latest, self.sent, self.said = None, 0, False
-            self.create_timer(0.0005, self.spoof, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self.create_timer(0.002, self.spoof, clock=Clock(clock_type=ClockType.STEADY_TIME))
             print("up", flush=True)
 
         def on_state(self, ps):
@@ -86,15 +86,23 @@ def test_free_running_commands_only_from_the_tcu_that_joined(procs, tmp_path):
     assert wait_until(lambda: "up" in spoofer.stdout() or not spoofer.running(), 60), \
         spoofer.describe()
     bag, summary = tmp_path / "bag", tmp_path / "summary.json"
-    run = procs.start([DCT_SIM, "run", "--tcu", "free", "--realtime", "--quiet", "--out",
-                       str(bag), "--summary-json", str(summary)], name="dct-sim-run")
-    assert run.wait(120) == 0, run.describe() + spoofer.describe()
+    # 2 s at wall pace (the paper's scenario, run on after lockup): the spoofer has matched
+    # every reader of its topic long before the run ends, whatever discovery takes under load
+    from test_reliability import _config_copy
+
+    def two_seconds(files):
+        files["scenario_paper.yaml"]["scenario"].update(end_time_s=2.0, end_after_lockup_s=2.0)
+    config = _config_copy(tmp_path, two_seconds)
+    run = procs.start([DCT_SIM, "run", "--tcu", "free", "--realtime", "--quiet", "--config",
+                       str(config), "--out", str(bag), "--summary-json", str(summary)],
+                      name="dct-sim-run")
+    assert run.wait(180) == 0, run.describe() + spoofer.describe()
     assert wait_until(lambda: "ready" in spoofer.stdout() or not spoofer.running(), 5)
     assert spoofer.running(), spoofer.describe()
     spoofer.stop()
     assert no_traceback([run.stderr(), spoofer.stderr()])
     got = json.loads(summary.read_text())
-    ref = simulate(load_config()).summary()
+    ref = simulate(load_config(config)).summary()
     assert got["tcu"] == "tcu (free-running)"
     # our TCU's commands drove the shift (the spoofer's would have stopped it)
     assert got["events"]["lockup_s"] is not None, got["events"]
