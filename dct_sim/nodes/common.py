@@ -594,6 +594,10 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
                 return                         # START repeated for a run we have (had)
             ids = P.parse_roster(msg.roster, msg.roster_ids)
             if ids.get(self.role, (b"", ""))[1] != self.token:
+                free = P.parse_roster(msg.free_roster, msg.free_roster_ids)
+                if free.get(self.role, (b"", ""))[1] == self.token:
+                    self.free_run_started(msg.run_id, ids)   # we run free in it
+                    return
                 self._not_ours(msg.run_id, ids)  # a run that another process plays our role in
                 return
             if not (msg.macro_step_s > 0.0):
@@ -622,6 +626,10 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
             self._resend(msg.step)
         elif cmd == P.STOP and msg.run_id == self.run_id and self.running:
             self._end_run("stopped by sim_clock (STOP)")
+
+    def free_run_started(self, run_id: int, ids: dict) -> None:
+        """A START that names us free-running (``free_roster``), with the roster's processes
+        ``ids`` ({role: (GUID prefix, token)}): default, nothing to do."""
 
     def _not_ours(self, run_id: int, ids: dict) -> None:
         """A START whose roster names another process for our role (or none): said once per

@@ -72,6 +72,7 @@ BATCH_S = 0.004           # after a wake-up, let the next messages arrive: each 
                           # recorder CPU per step than 4 ms, docs/NODES.md); flow control holds
                           # the plant at protocol.FLOW_WINDOW steps, far more than 4 ms of steps
 FOREIGN_PREFIX = "/dct/foreign"   # + topic: messages claiming the run from outside its roster
+EARLY_MAX = 4096               # data messages held for their run's START (any beyond: written)
 FREE_EARLY_MAX = 4096          # run_id-0 messages held before START names the free TCU (4 s at 1 kHz)
 
 
@@ -156,6 +157,7 @@ class Recorder:
         self.producers: dict[str, bytes] = {}     # topic -> GUID prefix of its roster producer
         self.free_producers: dict[str, bytes] = {}   # the same for a free-running TCU (run_id 0)
         self.free_early: list[tuple] = []         # run_id-0 messages before the first START
+        self.early: list[tuple] = []              # data messages of a run not started yet
         self.foreign = 0
         self.failed: str | None = None            # why writing the bag failed
         self.run_failed: str | None = None        # the FAILED status of the current run
@@ -193,6 +195,7 @@ class Recorder:
         if self.writer is None or self.writer.closed or self.failed is not None:
             return
         self._write_free_early()              # no START came to name the TCU: kept as they are
+        self._write_early()                   # nor their run's: kept as they are
         meta = self.writer.close()
         if cut_short is not None:
             from dct_sim.bags.salvage import describe, mark_cut_short
@@ -319,7 +322,8 @@ class Recorder:
         if prefix is not None and prefix.run_id == 0 and self.lockstep and \
                 self._free_held(topic, cid, stamp, data, info, guid):
             return
-        if cid is not None:
+        if cid is not None and not self._held_for_start(topic, cid, stamp, data, info, guid,
+                                                        prefix):
             self._write(cid, stamp, data, info)
         if prefix is not None and self.lockstep and topic in self.expected:
             if prefix.run_id == self.run_id:
@@ -327,6 +331,31 @@ class Recorder:
                     self._count(topic, data, prefix)
             elif prefix.run_id not in self.finished_runs and len(self.prestart) < 256:
                 self.prestart.append((topic, data, prefix, guid))   # before its run's START
+
+    def _held_for_start(self, topic: str, cid, stamp: int, data: bytes, info, guid: bytes,
+                        prefix) -> bool:
+        """A lockstep data message of a run that has not started here (its START not taken
+        yet): which processes its roster names is not known yet, so it is held (up to
+        EARLY_MAX) until that START: then the roster's are written and the others quarantined,
+        as during the run (a copy from a foreign node would otherwise stand in the bag beside
+        the real one). True when held."""
+        if prefix is None or not self.lockstep or topic not in T.LOCKSTEP_DATA_TOPICS or \
+                prefix.run_id in (0, self.run_id) or prefix.run_id in self.finished_runs or \
+                len(self.early) >= EARLY_MAX:
+            return False
+        self.early.append((topic, cid, stamp, data, info, guid, prefix.run_id))
+        return True
+
+    def _write_early(self) -> None:
+        """The messages held for their run's START (``_held_for_start``): those of the run now
+        started from its roster on their topic, from elsewhere quarantined; those of any
+        other run on their topic, as they came."""
+        early, self.early = self.early, []
+        for topic, cid, stamp, data, info, guid, run_id in early:
+            if run_id == self.run_id and guid != self.producers.get(topic, guid):
+                self._quarantine(topic, stamp, data, info, guid)
+            else:
+                self._write(cid, stamp, data, info)
 
     def _free_held(self, topic: str, cid, stamp: int, data: bytes, info, guid: bytes) -> bool:
         """A free-running message (run_id 0): before the first START, which TCU is the run's is
@@ -443,6 +472,7 @@ class Recorder:
         free = self.P.parse_roster(tick.free_roster, tick.free_roster_ids)
         self.free_producers = {t: free[r][0] for t, r in self.P.PRODUCER.items() if r in free}
         self._write_free_early()
+        self._write_early()
         self.waiting = False
         self.run_wall0 = announce.run_started(self.node, tick.run_id, tick.macro_step_s,
                                               tick.roster, f"recording to {self.writer.path}")

@@ -205,6 +205,13 @@ class SimClock(_node_base()):  # type: ignore[misc]
         name, now = msg.participant, time.monotonic()
         kind = msg.kind
         if kind == P.JOIN:
+            started = self.pids.get(name)
+            if started is not None and prefix and not P.from_process(prefix, started):
+                # dct-sim run started this role as process `started`: a JOIN under its name
+                # from any other process is a squatter, however early it came
+                self._foreign(f"a process joining as {name!r} that is not the one dct-sim run "
+                              f"started (pid {started})", self._topic_names.LOCKSTEP_ACK, prefix)
+                return
             known = self.ids.get(name)
             if known is not None and known[0] != prefix and \
                     now - self.last_heard.get(name, 0.0) < self.heartbeat_timeout_s:

@@ -47,6 +47,7 @@ class TcuNode(LockstepNode):
             self.create_subscription(PlantState, PLANT_STATE, self._on_latest,
                                      qos_for(PLANT_STATE), raw=True)
         self._latest = None
+        self._plant_from: bytes | None = None     # free-running: the run's plant (its START)
         self.reset()
 
     def reset(self) -> None:
@@ -70,11 +71,25 @@ class TcuNode(LockstepNode):
         return ps[i_final]
 
     # -- free-running ------------------------------------------------------------------------
+    def free_run_started(self, run_id: int, ids: dict) -> None:
+        """START names us free-running: PlantState is taken from the roster's plant only."""
+        if "plant" in ids:
+            self._plant_from = ids["plant"][0]
+
     def _on_latest(self, data, info=None) -> None:
+        prefix = self.P.guid_prefix(info)
+        if self._plant_from is not None and prefix != self._plant_from:
+            self.foreign_message(self._plant_topic, prefix)   # not the run's plant
+            return
         try:
-            self._latest = self._ps_codec.decode_fixed(data)
+            fields = self._ps_codec.decode_fixed(data)
         except ValueError as err:
             self.reject(self._plant_topic, f"malformed message ({err})")
+            return
+        old = self._latest
+        if old is not None and fields[1] == old[1] and fields[0] < old[0]:
+            return                                      # an older state of the same run
+        self._latest = fields
 
     def spin(self) -> int:
         if self.lockstep:
