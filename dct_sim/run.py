@@ -79,6 +79,24 @@ def add_arguments(parser) -> None:
                              "free-running at --tcu-rate on the wall clock; external: start no TCU "
                              "and wait for yours to join (lockstep or free-running, "
                              "docs/TCU_CONTRACT.md)")
+    parser.add_argument("--tcu-style", choices=("dct", "ros"), default="dct",
+                        help="with --tcu external: dct: your TCU joins our protocol (JOIN, "
+                             "heartbeats; default); ros: an unmodified ROS 2 node "
+                             "(use_sim_time, a timer on sim time, /dct/plant/state in, "
+                             "/dct/tcu/command out): /clock advances every exchange step and "
+                             "the run waits at every --tcu-period for its command stamped with "
+                             "that time (docs/TCU_CONTRACT.md, \"the ordinary ROS 2 way\")")
+    parser.add_argument("--tcu-period", type=float, default=None, metavar="S",
+                        help="--tcu-style ros: the TCU's control period, a multiple of the "
+                             "exchange step (default 0.01 s)")
+    parser.add_argument("--tcu-node", default=None, metavar="/NAME",
+                        help="--tcu-style ros: the ROS node whose commands are used (default "
+                             "/tcu); any other node's are counted and ignored")
+    parser.add_argument("--tcu-queue-depth", type=int, default=None, metavar="N",
+                        help="--tcu-style ros: depth of your TCU's /dct/plant/state "
+                             "subscription (default 10, as create_subscription(..., 10)): the "
+                             "state of each period goes out N times, so that a TCU that has "
+                             "fallen behind still reads it (docs/TCU_CONTRACT.md)")
     parser.add_argument("--tcu-rate", type=float, default=1000.0, metavar="HZ",
                         help="command rate of the free-running TCU (default 1000)")
     parser.add_argument("--join-timeout", type=float, default=30.0, metavar="S",
@@ -377,6 +395,33 @@ def _container_argv(plan: dict, env: dict, log_dir: Path) -> list[str]:
             str(path)]
 
 
+def ros_tcu_options(args, h: float) -> tuple[str, float, int] | None:
+    """``--tcu-style ros`` and its options, checked: (node, period, queue depth) or None
+    (UserError)."""
+    from dct_sim.nodes.protocol import gate_every, node_path
+    if getattr(args, "tcu_style", "dct") != "ros":
+        for opt, value in (("--tcu-period", args.tcu_period), ("--tcu-node", args.tcu_node),
+                           ("--tcu-queue-depth", args.tcu_queue_depth)):
+            if value is not None:
+                raise UserError(f"{opt}: applies to --tcu-style ros only")
+        return None
+    if args.tcu != "external":
+        raise UserError(f"--tcu-style ros: needs --tcu external (your ROS 2 node is the TCU; "
+                        f"--tcu {args.tcu} starts ours)")
+    period = 0.01 if args.tcu_period is None else args.tcu_period
+    if not (math.isfinite(period) and period > 0) or gate_every(period, h) is None:
+        raise UserError(f"--tcu-period {period:g}: expected a positive multiple of the "
+                        f"exchange step ({h:g} s)")
+    node = node_path(args.tcu_node or "/tcu")
+    if node is None:
+        raise UserError(f"--tcu-node {args.tcu_node!r}: expected a ROS node name such as /tcu "
+                        "or /ns/my_tcu")
+    depth = 10 if args.tcu_queue_depth is None else args.tcu_queue_depth
+    if not 1 <= depth <= 100:
+        raise UserError(f"--tcu-queue-depth {depth}: expected 1..100")
+    return node, float(period), depth
+
+
 def _argv(name: str, env: dict, params: list[str]) -> list[str]:
     from dct_sim.rosenv import node_executable
     argv = [str(node_executable(name, env)), "--ros-args"]
@@ -520,6 +565,7 @@ def run(args) -> int:
         raise UserError(f"--exchange-step {h}: expected {step_count_problem(sc.end_time_s, h)}")
     if not (0 < args.tcu_rate <= 1e5):
         raise UserError(f"--tcu-rate {args.tcu_rate}: expected a rate in (0, 100000] Hz")
+    ros_tcu = ros_tcu_options(args, h)               # (node, period, depth) or None
     if not (args.join_timeout > 0):
         raise UserError(f"--join-timeout {args.join_timeout}: expected a positive number of s")
     if args.sched_fifo is not None:
@@ -562,6 +608,7 @@ def run(args) -> int:
               "to choose one)", file=sys.stderr)
     started = [n for n in ("engine", "actuator", "plant", "tcu", "recorder", "sim_clock")
                if not (n == "tcu" and args.tcu == "external")]
+    participants = [n for n in PARTICIPANTS if not (n == "tcu" and ros_tcu)]
     for node in started:
         rosenv.node_executable(node, env)           # one line if something is not installed
 
@@ -576,7 +623,7 @@ def run(args) -> int:
         "tcu": cfg + ([] if args.tcu == "ours" else
                              ["lockstep:=false", f"rate_hz:={float(args.tcu_rate)!r}"]),
         "recorder": cfg + [f"bag_path:={out}"],      # the bag's metadata names the config
-        "sim_clock": cfg + step + ["participants:=[" + ",".join(PARTICIPANTS) + "]",
+        "sim_clock": cfg + step + ["participants:=[" + ",".join(participants) + "]",
                                    f"realtime:={'true' if args.realtime else 'false'}",
                                    f"participant_timeout_s:={float(args.join_timeout)!r}",
                                    # the participants are known and START waits until they
@@ -584,6 +631,14 @@ def run(args) -> int:
                                    f"settle_s:={RUN_SETTLE_S!r}"],
     }
     plan = {n: plan[n] for n in started}
+    if ros_tcu:             # docs/TCU_CONTRACT.md, "the ordinary ROS 2 way"
+        gated = [f"tcu_node:={ros_tcu[0]}", f"tcu_period_s:={ros_tcu[1]!r}"]
+        for n in ("actuator", "plant", "sim_clock"):
+            plan[n] = plan[n] + gated
+        plan["recorder"] = plan["recorder"] + [f"tcu_node:={ros_tcu[0]}"]
+        plan["plant"] = plan["plant"] + [f"tcu_queue_depth:={ros_tcu[2]}"]
+        for n in ("engine", "actuator", "plant", "sim_clock"):   # /clock at every step would
+            plan[n] = plan[n] + ["use_sim_time:=false"]           # wake each of them
     if replace:
         _remove_bag(out)                            # --force, and it is a bag
     old_env = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
@@ -678,10 +733,14 @@ def run(args) -> int:
                 break
             if args.tcu == "external" and not waited_tcu and watcher.last is not None and \
                     watcher.last.state == watcher.RS.STATE_WAITING and \
-                    "tcu" not in watcher.last.participants and now - t_start > 3.0:
+                    (ros_tcu[0] if ros_tcu else "tcu") not in watcher.last.participants and \
+                    now - t_start > 3.0:
                 waited_tcu = True
-                printer.say("dct-sim run: waiting for your TCU to join as \"tcu\" "
-                            f"(docs/TCU_CONTRACT.md; up to {args.join_timeout:g} s) on "
+                printer.say((f"dct-sim run: waiting for your TCU node {ros_tcu[0]} (use_sim_time"
+                             " true, reading /dct/plant/state and /clock, publishing "
+                             "/dct/tcu/command" if ros_tcu else
+                             "dct-sim run: waiting for your TCU to join as \"tcu\" (")
+                            + f"; docs/TCU_CONTRACT.md; up to {args.join_timeout:g} s) on "
                             f"ROS_DOMAIN_ID={env.get('ROS_DOMAIN_ID', 0)}")
             if watcher.last is not None:
                 timeline.once("node start-up, until sim_clock's first status")

@@ -16,8 +16,11 @@ PlantState's ``event_times_s``, ``event_kinds`` and ``step_peak_*`` with the sam
 the monolith (``dct_sim.cosim.event_row``), so a bag's summary equals the monolith's; a bag
 without those fields gets them from the phase changes between steps (exchange-grid times).
 A TCU outside the lockstep sends its commands with run_id 0 (docs/TCU_CONTRACT.md): then
-``engage_command`` of step k is the latest such command recorded before ActuatorOutput(k)
-(the actuator uses the latest it received), and False before the first one or with no TCU.
+``engage_command`` of step k is the command ActuatorOutput(k) says it applied (``command_*``:
+the recorded run_id-0 command of that stamp and step), else the latest such command recorded
+before ActuatorOutput(k) (the actuator uses the latest it received), and False before the first
+one or with no TCU. A clock-gated ROS-style TCU (``--tcu-style ros``) is one of these; the run
+status names it (``tcu``).
 ROS-free (decodes with mcap_ros2 from the schemas in the bag).
 """
 from __future__ import annotations
@@ -157,9 +160,15 @@ def _read_run(path, run_id, macro_step_s, verify, allow_partial) -> dict:
 
 
 def _latest_free_commands(run: dict, steps: int) -> dict[int, object]:
-    """Step -> the run_id-0 command in force for it: the latest one recorded before the
-    step's ActuatorOutput (the actuator uses the latest command it received)."""
+    """Step -> the run_id-0 command in force for it: the one its ActuatorOutput says it applied
+    (stamp and step, ``command_*``), else the latest one recorded before the step's
+    ActuatorOutput (the actuator uses the latest command it received; the recorder may write a
+    command and the ActuatorOutput that took it in either order)."""
     free, position = run["free_commands"], run["position"]
+    outputs = run["steps"][T.ACTUATOR_OUTPUT]
+    by_id: dict[tuple[int, int], object] = {}
+    for _, msg in free:
+        by_id.setdefault((_stamp_ns(msg), int(msg.step)), msg)
     out, i, latest = {}, 0, None
     for k in range(steps):
         if k not in position:
@@ -167,6 +176,14 @@ def _latest_free_commands(run: dict, steps: int) -> dict[int, object]:
         while i < len(free) and free[i][0] < position[k]:
             latest = free[i][1]
             i += 1
+        a = outputs.get(k)
+        if a is not None and getattr(a, "command_valid", False) and \
+                int(getattr(a, "command_run_id", 1)) == 0:
+            s = a.command_stamp
+            used = by_id.get((int(s.sec) * 1_000_000_000 + int(s.nanosec), int(a.command_step)))
+            if used is not None:
+                out[k] = used
+                continue
         if latest is not None:
             out[k] = latest
     return out
@@ -192,6 +209,9 @@ def series_from_bag(path: str | os.PathLike, macro_step_s: float | None = None,
     plant, engine, actuator, command = (steps[t] for t in _TOPICS)
     # the TCU: a lockstep participant (commands of the run), free-running (run_id 0) or none
     tcu = "lockstep" if command else "free-running" if run["free_commands"] else "none"
+    label = str(getattr(run["status"], "tcu", "") or "")
+    if tcu == "free-running" and label.startswith("tcu (clock-gated"):
+        tcu = label[len("tcu ("):-1]            # "clock-gated: /tcu every 0.01 s"
     n = 0
     while n in plant and n in engine and n in actuator and (n in command or tcu != "lockstep"):
         n += 1

@@ -9,14 +9,21 @@ Which command is used at step k (docs/TCU_CONTRACT.md):
 
 * ``tcu`` is in the run's roster (START tick): the actuator waits for ActuatorCommand(k) (run_id
   and step of the run), which makes the run deterministic;
+* ``tcu_node`` set (a TCU written the ordinary ROS 2 way, ``dct-sim run --tcu-style ros``): at
+  every multiple of ``tcu_period_s`` from one period on (exchange step k = n m, m the period in
+  steps, n >= 1) it waits for that node's command stamped t_k, then holds it until the next one;
+  before the first, both solenoids are off. Commands of any other node (another gid on the
+  topic, named through the ROS graph) are counted and ignored, with a warning naming it; so are
+  the named node's commands stamped off the period's grid;
 * otherwise (a free-running TCU, or none): the latest valid command received with ``run_id`` 0
   and stamps that never go back; with none ever received both solenoids stay off.
 """
 from __future__ import annotations
 
 import math
+import time
 
-from dct_sim.nodes.common import LockstepNode, run_main
+from dct_sim.nodes.common import MATCH_TIMEOUT_S, LockstepNode, run_main
 from dct_sim.ros_params import NODE_SECTIONS
 
 _NO_COMMAND = (0, 0, False, False, math.nan)
@@ -26,7 +33,10 @@ class ActuatorNode(LockstepNode):
     role = "actuator"
 
     def __init__(self):
-        super().__init__("actuator", NODE_SECTIONS["actuator"])
+        super().__init__("actuator", NODE_SECTIONS["actuator"],
+                         extra_params=("tcu_node", "tcu_period_s"))
+        from dct_sim.nodes.common import ros_tcu_parameters
+        self.tcu_node, self.tcu_period_s = ros_tcu_parameters(self)
         from dct_interfaces.msg import ActuatorCommand, ActuatorOutput, PlantState
         from dct_sim.physics.hydraulics import Actuator, ActuatorInputs
         from dct_sim.topics import ACTUATOR_OUTPUT, PLANT_STATE, TCU_COMMAND
@@ -37,7 +47,14 @@ class ActuatorNode(LockstepNode):
         # PlantState(k) comes before ActuatorCommand(k) (the TCU computes from it): taken when
         # the command wakes the actuator (a free-running TCU: the full wait set takes it)
         self.add_input(PLANT_STATE, PlantState, hot=False)
-        self.add_input(TCU_COMMAND, ActuatorCommand)
+        self._cmd_sub = self.add_input(TCU_COMMAND, ActuatorCommand)
+        self._cmd_nodes = self.P.PublisherNodes(self, TCU_COMMAND) if self.tcu_node else None
+        self.gate_m = 0                          # ROS-style TCU: the period in steps (run)
+        self._gated: dict[int, tuple] = {}       # gate step -> the named node's command for it
+        self._unknown: list = []                 # (gid, fields) whose node the graph hides yet
+        self._wait_since: float | None = None
+        self._off_grid = ""                      # the named node's last command off the grid
+        self._looked_up = 0.0
         ps = codec(PlantState)
         self._ps = (ps.index("sleeve_position_m"), ps.index("final"))
         self._send = self.add_output(ActuatorOutput, ACTUATOR_OUTPUT)
@@ -50,6 +67,121 @@ class ActuatorNode(LockstepNode):
     def reset(self) -> None:
         self.state = None
         self._out = None
+        if self.tcu_node:                       # a ROS-style TCU: nothing held across runs
+            self.latest_command = None
+            self._gated, self._unknown, self._wait_since, self._off_grid = {}, [], None, ""
+
+    # -- a TCU written the ordinary ROS 2 way (module doc) ----------------------------------
+    def begin_run(self) -> None:
+        if self.tcu_node:
+            self.gate_m = self.P.gate_every(self.tcu_period_s, self.h) or 0
+            if not self.gate_m:
+                self.gate_m = max(1, round(self.tcu_period_s / self.h))
+                self.get_logger().error(
+                    f"tcu_period_s {self.tcu_period_s:g} is not a multiple of the run's exchange "
+                    f"step {self.h:g} s: waiting for {self.tcu_node} every {self.gate_m} steps")
+
+    def _await_readers(self, spec, timeout_s: float = MATCH_TIMEOUT_S) -> None:
+        super()._await_readers(spec, timeout_s)
+        if not self.tcu_node:
+            return
+        deadline = time.monotonic() + timeout_s       # its first command must not be lost
+        while not (self.P.endpoints_of(self, self._cmd_topic, self.tcu_node, True)
+                   and self._cmd_sub.get_publisher_count() >= 1):
+            if time.monotonic() > deadline:
+                self.get_logger().warning(
+                    f"TCU node {self.tcu_node}: no publisher of {self._cmd_topic} matched after "
+                    f"{timeout_s:g} s; starting anyway")
+                return
+            time.sleep(0.005)
+
+    def inputs_for(self, spec) -> tuple[str, ...]:
+        if self.tcu_node:
+            return (self._plant_topic,)          # the command: only at gates (``ready``)
+        return super().inputs_for(spec)
+
+    def _on_raw(self, topic: str, data, info=None) -> None:
+        if self._cmd_nodes is not None and topic == self._cmd_topic:
+            fields = self._decoded(topic, data)
+            if fields is not None:
+                self._ros_command(self.P.endpoint_gid(info), fields, self.P.guid_prefix(info))
+            return
+        super()._on_raw(topic, data, info)
+
+    def _ros_command(self, gid: bytes, fields: tuple, prefix: bytes = b"",
+                     compute: bool = True) -> None:
+        who = self._cmd_nodes.node_of(gid)
+        if who is None:                          # the graph does not show it yet: look again
+            if len(self._unknown) < 64:
+                self._unknown.append((gid, fields, prefix))
+            return
+        if who != self.tcu_node:
+            self.foreign_message(self._cmd_topic, prefix, f"node {who}")
+            return
+        if not self.running or not self.gate_m:
+            return                               # between runs (its timer may still fire)
+        stamp = fields[0]
+        step = round(stamp * 1e-9 / self.h)
+        if abs(stamp - step * self.h * 1e9) > self.h * 0.5e9 or step % self.gate_m or step <= 0:
+            self._off_grid = (f"its command stamped {stamp * 1e-9:.9g} s is not on the "
+                              f"{self.tcu_period_s:g} s grid of sim time")
+            self.reject(self._cmd_topic, self._off_grid)
+            return
+        if step < self.k:
+            return                               # a gate already passed (a repeat)
+        held = self._gated.get(step)
+        if held is not None:
+            if not all(a == b or (a != a and b != b) for a, b in zip(held[3:], fields[3:])):
+                self.reject(self._cmd_topic, f"a second, different command for t = "
+                            f"{stamp * 1e-9:.9g} s")
+            return
+        if len(self._gated) < 64:
+            self._gated[step] = fields
+        if step == self.k and compute:
+            self._maybe_compute()
+
+    def _is_gate(self, k: int) -> bool:
+        return self.gate_m > 0 and k > 0 and k % self.gate_m == 0
+
+    def ready(self) -> bool:
+        if not self.tcu_node or not self._is_gate(self.k):
+            return True
+        cmd = self._gated.pop(self.k, None)
+        if cmd is None:
+            if self._wait_since is None:
+                self._wait_since = time.monotonic()
+            self._look_again(compute=False)
+            cmd = self._gated.pop(self.k, None)
+            if cmd is None:
+                return False
+        self.latest_command, self._wait_since = cmd, None
+        return True
+
+    def _look_again(self, compute: bool = True) -> None:
+        """Commands whose node the graph did not show yet: look them up again (throttled)."""
+        now = time.monotonic()
+        if self._unknown and now - self._looked_up > 0.05:
+            self._looked_up = now
+            pending, self._unknown = self._unknown, []
+            for gid, fields, prefix in pending:
+                self._ros_command(gid, fields, prefix, compute)
+
+    def _hot_ok(self) -> bool:
+        if self._unknown and self.running:       # every turn of the spin loop (<= 0.2 s)
+            self._look_again()
+        return super()._hot_ok()
+
+    def waiting_for_tcu(self) -> str:
+        """What the heartbeat says while the run waits here for the ROS-style TCU."""
+        if not (self.running and self.tcu_node and self._is_gate(self.k)
+                and self.completed == self.k - 1 and self._plant_topic in self.flow.have):
+            return ""
+        return (f"waiting for {self.tcu_node}'s command stamped {self.k * self.h:.9g} s"
+                + (f" ({self._off_grid})" if self._off_grid else ""))
+
+    def fill_ack(self, msg) -> None:
+        if msg.kind == self.P.HEARTBEAT:
+            msg.note = self.waiting_for_tcu()
 
     def value_problem(self, topic: str, fields: tuple) -> str | None:
         if topic == self._cmd_topic:            # dct_sim.nodes.validation's rule for commands

@@ -304,6 +304,30 @@ def main_entry(factory: Callable, argv: list[str] | None = None, name: str = "",
     return int(code)
 
 
+def clock_cdr(stamp_ns: int) -> bytes:
+    """A rosgraph_msgs/Clock message as CDR bytes (for ``publish_raw``)."""
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    return b"\x00\x01\x00\x00" + _CLOCK_STRUCT.pack(sec, nsec)
+
+
+_CLOCK_STRUCT = __import__("struct").Struct("<iI")
+
+
+def ros_tcu_parameters(node) -> tuple[str, float]:
+    """``tcu_node`` (the ROS-style TCU whose commands gate the run, docs/TCU_CONTRACT.md; ""
+    none) and ``tcu_period_s`` (its control period, a multiple of the exchange step)."""
+    from dct_sim.nodes.protocol import node_path
+    from dct_sim.ros_params import node_parameter
+    name = node_parameter(
+        node, "tcu_node", "", "a ROS node name such as /tcu (empty: none)",
+        lambda v: v == "" or node_path(v) is not None,
+        "a TCU written the ordinary ROS 2 way (use_sim_time, a timer, no JOIN): the node whose "
+        "commands, stamped at every tcu_period_s of sim time, the run waits for")
+    period = node_parameter(node, "tcu_period_s", 0.01, "a positive number of seconds",
+                            lambda v: v > 0, "the ROS-style TCU's control period (its timer)")
+    return (node_path(name) if name else ""), period
+
+
 def use_sim_time(node) -> None:
     """``use_sim_time`` true unless the user set it."""
     from rclpy.parameter import Parameter
@@ -465,12 +489,12 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
                 return f"non-finite {c.fixed_names[i - 3]} ({fields[i]})"
         return None
 
-    def foreign_message(self, topic: str, prefix: bytes) -> None:
-        """A message of this run from a process outside the roster: dropped, counted, named
-        (throttled warning)."""
+    def foreign_message(self, topic: str, prefix: bytes, who: str | None = None) -> None:
+        """A message of this run from a process outside the roster (``who``: the node, when
+        the caller knows it): dropped, counted, named (throttled warning)."""
         from dct_sim.nodes import validation
         self.foreign += 1
-        who = self.describe_publisher(topic, prefix)
+        who = who or self.describe_publisher(topic, prefix)
         self.foreign_last = f"{who} ({topic})"
         if self._foreign_log is None:
             self._foreign_log = validation.RejectLog(self.get_logger().warning)

@@ -10,7 +10,19 @@ Real-time mode (START ``realtime``): PlantState(k) goes out at wall time t_0 + k
 a step whose computation ends after that deadline is a late period (lateness = how much after),
 reported in every heartbeat and in the run status.
 
-Parameters: ``config_file``, ``powertrain.*``, ``synchroniser.*``, ``vehicle.*``, ``scenario.*``.
+A TCU written the ordinary ROS 2 way (``tcu_node`` set, ``dct-sim run --tcu-style ros``,
+docs/TCU_CONTRACT.md): after every PlantState(k) the plant publishes /clock = t_k, so the state
+of t_k is in every reader's queue before sim time reaches t_k (both go out from this thread, in
+this order, through each reader's one transport queue). At each multiple of ``tcu_period_s``
+(the TCU's timer fires there) PlantState(k) goes out ``tcu_queue_depth`` times before /clock:
+the TCU's keep-last queue of that depth then holds nothing older, so whichever message its
+executor takes with the /clock that fires its timer, its latest state is t_k's even when it
+has fallen behind (the copies are byte-equal: the other nodes ignore them as repeats, the
+recorder records one). It waits, before a run's first message, until the named node reads
+/dct/plant/state and /clock.
+
+Parameters: ``config_file``, ``powertrain.*``, ``synchroniser.*``, ``vehicle.*``, ``scenario.*``;
+``tcu_node`` (empty: no ROS-style TCU), ``tcu_period_s``, ``tcu_queue_depth``.
 """
 from __future__ import annotations
 
@@ -18,7 +30,8 @@ import time
 
 import numpy as np
 
-from dct_sim.nodes.common import LockstepNode, NumericalFailure, run_main
+from dct_sim.nodes.common import (MATCH_TIMEOUT_S, LockstepNode, NumericalFailure, clock_cdr,
+                                   ros_tcu_parameters, run_main)
 from dct_sim.ros_params import NODE_SECTIONS
 
 
@@ -50,10 +63,23 @@ class PlantNode(LockstepNode):
     role = "plant"
 
     def __init__(self):
-        super().__init__("plant", NODE_SECTIONS["plant"])
+        super().__init__("plant", NODE_SECTIONS["plant"],
+                         extra_params=("tcu_node", "tcu_period_s", "tcu_queue_depth"))
         from dct_interfaces.msg import ActuatorOutput, EngineOutput, LockstepAck, PlantState
         from dct_sim import topics as T
         from dct_sim.nodes.wire import codec
+        self.tcu_node, self.tcu_period_s = ros_tcu_parameters(self)
+        from dct_sim.ros_params import node_parameter
+        self.tcu_queue_depth = node_parameter(
+            self, "tcu_queue_depth", 10, "an integer 1..100", lambda v: 1 <= v <= 100,
+            "depth of the ROS-style TCU's PlantState subscription: the state of each of its "
+            "periods goes out that many times (module doc)")
+        self.gate_m = 0
+        self._clock_pub = None
+        if self.tcu_node:                     # /clock after every PlantState (module doc)
+            from rosgraph_msgs.msg import Clock
+            self._clock_pub = self.create_publisher(Clock, T.CLOCK, T.qos_for(T.CLOCK))
+            self._clock_raw = self._clock_pub.handle.publish_raw
         self._e_codec, self._a_codec = codec(EngineOutput), codec(ActuatorOutput)
         e, a = self._e_codec.index, self._a_codec.index
         self._e_torque = e("torque_nm")
@@ -69,6 +95,7 @@ class PlantNode(LockstepNode):
         self._ack_sub = self.create_subscription(LockstepAck, T.LOCKSTEP_ACK, self._on_ack,
                                                  T.qos_for(T.LOCKSTEP_ACK))
         self._send = self.add_output(PlantState, T.PLANT_STATE)
+        self._state_raw, self._state_kept = self._outputs[-1][:2]   # copies: not kept
         self._codec = codec(PlantState)
         self.model = self._plant(self.config.scenario.exchange_step_s)   # built now, not at start
         self.reset()
@@ -123,6 +150,9 @@ class PlantNode(LockstepNode):
         from dct_sim.cosim import RunClock
         spec = self.spec
         self.model = self._plant(self.h)
+        if self.tcu_node:
+            self.gate_m = self.P.gate_every(self.tcu_period_s, self.h) or \
+                max(1, round(self.tcu_period_s / self.h))
         self.clock = RunClock.from_times(self.h, spec.end_time_s, spec.end_after_lockup_s)
         self.state, self.out = self.model.initial()
         self._t0_wall = time.monotonic()
@@ -133,8 +163,15 @@ class PlantNode(LockstepNode):
     def _publish(self, step: int, out) -> bool:
         final = self.clock.finished(step, out.locked)
         self.completed = step
-        self._send(self._codec.encode(int(round(step * self.h * 1e9)), self.run_id, step,
-                                      plant_state_fields(out, final), plant_state_tail(out)), step)
+        stamp_ns = int(round(step * self.h * 1e9))
+        data = self._codec.encode(stamp_ns, self.run_id, step, plant_state_fields(out, final),
+                                  plant_state_tail(out))
+        self._send(data, step)
+        if self._clock_pub is not None:
+            if self.gate_m and step % self.gate_m == 0 and step > 0:
+                for _ in range(self.tcu_queue_depth - 1):    # flush the TCU's queue (module doc)
+                    self._state_raw(data)
+            self._clock_raw(clock_cdr(stamp_ns))      # after the state: sim time reaches t_k
         if final:
             self._stepping_wall_s = time.monotonic() - self._t0_wall
         return final
@@ -175,6 +212,34 @@ class PlantNode(LockstepNode):
                 self.lateness.append(0.0)
                 time.sleep(-late)
         return self._publish(k + 1, self.out)
+
+    def _resend(self, from_step: int) -> None:
+        super()._resend(from_step)
+        kept = self._state_kept
+        if self._clock_pub is not None and self.running and kept:
+            for _ in range(self.tcu_queue_depth - 1):     # the latest again, after the older
+                self._state_raw(kept[-1][1])
+            self._clock_raw(clock_cdr(int(round(kept[-1][0] * self.h * 1e9))))
+
+    def _await_readers(self, spec, timeout_s: float = MATCH_TIMEOUT_S) -> None:
+        super()._await_readers(spec, timeout_s)
+        if self._clock_pub is None:
+            return
+        # the ROS-style TCU reads PlantState and /clock: matched before the first state
+        from dct_sim import topics as T
+        deadline = time.monotonic() + timeout_s
+        state_pub = next(pub for _, _, pub, topic in self._outputs if topic == T.PLANT_STATE)
+        want = self.P.consumers(T.PLANT_STATE, spec.roster) + 1
+        while not (self.P.endpoints_of(self, T.PLANT_STATE, self.tcu_node, False)
+                   and self.P.endpoints_of(self, T.CLOCK, self.tcu_node, False)
+                   and state_pub.get_subscription_count() >= want
+                   and self._clock_pub.get_subscription_count() >= 1):
+            if time.monotonic() > deadline:
+                self.get_logger().warning(
+                    f"TCU node {self.tcu_node}: its /dct/plant/state and /clock readers not "
+                    f"matched after {timeout_s:g} s; starting anyway")
+                return
+            time.sleep(0.005)
 
     def end_note(self) -> str:
         c = self.clock

@@ -122,6 +122,80 @@ def publisher_name(node, topic: str, prefix: bytes) -> str | None:
     return None
 
 
+# -- a TCU written the ordinary ROS 2 way (``dct-sim run --tcu-style ros``) ------------------
+# It takes part through its topics only (docs/TCU_CONTRACT.md, "the ordinary ROS 2 way"): no
+# JOIN, no heartbeat, no run id. The run is gated by sim time: the plant publishes /clock after
+# every PlantState, and at every multiple of the TCU period (``gate_every`` exchange steps, from
+# step ``gate_every`` on: a sim-time timer created at t = 0 first fires one period later) the
+# actuator waits for the named node's command stamped with that time, then holds it.
+
+_NODE_NAME = __import__("re").compile(r"^(/[A-Za-z_][A-Za-z0-9_]*)+$")
+
+
+def node_path(name: str) -> str | None:
+    """``tcu`` or ``/ns/tcu`` -> the fully qualified node name (``/tcu``), None if invalid."""
+    name = name.strip()
+    if name and not name.startswith("/"):
+        name = "/" + name
+    return name if _NODE_NAME.match(name) else None
+
+
+def gate_every(tcu_period_s: float, exchange_step_s: float) -> int | None:
+    """The TCU period in exchange steps, or None when it is not a whole multiple of the step."""
+    if not (tcu_period_s > 0 and exchange_step_s > 0):
+        return None
+    m = round(tcu_period_s / exchange_step_s)
+    if m < 1 or abs(m * exchange_step_s - tcu_period_s) > 1e-9 * max(tcu_period_s, 1e-9):
+        return None
+    return m
+
+
+def endpoint_gid(info) -> bytes:
+    """The whole gid (GUID prefix and entity id, 16 bytes) of a message's publisher: one
+    publisher of one node, even when several nodes share a process (one DDS participant)."""
+    try:
+        return bytes(info["publisher_gid"]["data"][:16])
+    except (TypeError, KeyError):
+        return b""
+
+
+def _ep_node(ep) -> str:
+    return ep.node_namespace.rstrip("/") + "/" + ep.node_name
+
+
+def endpoints_of(node, topic: str, name: str, publishers: bool) -> list:
+    """The named node's publishers (or subscriptions) on ``topic``, from the ROS graph."""
+    try:
+        eps = node.get_publishers_info_by_topic(topic) if publishers else \
+            node.get_subscriptions_info_by_topic(topic)
+    except Exception:   # noqa: BLE001 - the graph is being torn down
+        return []
+    return [ep for ep in eps if _ep_node(ep) == name]
+
+
+class PublisherNodes:
+    """Which ROS node a publisher on ``topic`` (its gid) belongs to, from the ROS graph: looked
+    up until the graph shows it, then kept (the node of a gid never changes)."""
+
+    def __init__(self, node, topic: str):
+        self.node, self.topic = node, topic
+        self.known: dict[bytes, str] = {}
+
+    def node_of(self, gid: bytes) -> str | None:
+        name = self.known.get(gid)
+        if name is None:
+            try:
+                for ep in self.node.get_publishers_info_by_topic(self.topic):
+                    if bytes(ep.endpoint_gid[:16]) == gid and "_UNKNOWN_" not in ep.node_name:
+                        name = _ep_node(ep)
+                        if len(self.known) < 256:
+                            self.known[gid] = name
+                        break
+            except Exception:   # noqa: BLE001 - the graph is a courtesy here
+                return None
+        return name
+
+
 def roster_id(prefix: bytes, token: str) -> str:
     return f"{prefix.hex()}/{token}"
 

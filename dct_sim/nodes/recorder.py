@@ -31,6 +31,11 @@ Parameters (all optional):
 ``config_file`` (string)     the run's scenario file (default: the paper's, as every node): loaded
                              (a bad one: one line, exit 2) and named in every bag's metadata
                              (``custom_data``: ``config_file``, ``config_sha256``).
+``tcu_node`` (string)        a TCU written the ordinary ROS 2 way (``dct-sim run --tcu-style ros``):
+                             /dct/tcu/command messages of any other node (named through the ROS
+                             graph) go to ``/dct/foreign/dct/tcu/command``, and a PlantState equal
+                             to the one before (the plant's copies for that TCU's queue) is
+                             recorded once. Default empty.
 ``queue_depth`` (int)        depth of the recorder's own subscription queues (default 2000;
                              keep_last, reliable, the topic's durability). Deeper than the
                              publishers' 100 so that a pause of the recorder (chunk compression,
@@ -86,7 +91,7 @@ class Recorder:
                  chunk_size: int = 1 << 20, max_chunk_age_s: float = 0.5,
                  after_final: str = "exit", final_linger_s: float = 1.0,
                  join_period_s: float = 0.2, queue_depth: int = 2000, batch_s: float = BATCH_S,
-                 bag_metadata: dict[str, str] | None = None):
+                 bag_metadata: dict[str, str] | None = None, tcu_node: str = ""):
         from dct_interfaces.msg import LockstepAck
 
         self.node = node
@@ -138,6 +143,9 @@ class Recorder:
         from dct_sim.nodes.wire import codec
         from dct_interfaces.msg import PlantState
         self.P = protocol
+        self.tcu_node = protocol.node_path(tcu_node) if tcu_node else ""
+        self._cmd_nodes = protocol.PublisherNodes(node, T.TCU_COMMAND) if self.tcu_node else None
+        self._last_state = b""
         self._ps_codec = codec(PlantState)
         self._ps_final = self._ps_codec.index("final")
         self._ps_dofs = self._ps_codec.index("dof_count")
@@ -300,6 +308,15 @@ class Recorder:
             except cdr.CdrError:
                 stamp = self.last_clock_ns
         guid = self.P.guid_prefix(info)
+        if self._cmd_nodes is not None and topic == T.PLANT_STATE:
+            if data == self._last_state:             # the plant's copies for the TCU's queue
+                return
+            self._last_state = data
+        if self._cmd_nodes is not None and topic == T.TCU_COMMAND:
+            who = self._cmd_nodes.node_of(self.P.endpoint_gid(info))
+            if who is not None and who != self.tcu_node:   # not the ROS-style TCU of the run
+                self._quarantine(topic, stamp, data, info, guid)
+                return
         if topic == T.RUN_STATUS:
             if guid == self.master:
                 self.master_heard = time.monotonic()
@@ -581,6 +598,7 @@ def _recorder_of(node) -> "Recorder":
     from dct_sim.config import default_scenario_path
     from dct_sim.ros_params import node_parameter, unknown_overrides
     from dct_sim.schema import ConfigError
+    from dct_sim.nodes import protocol
 
     def p(name, default, expected, check=None):
         return node_parameter(node, name, default, expected, check)
@@ -611,7 +629,9 @@ def _recorder_of(node) -> "Recorder":
         join_period_s=p("join_period_s", 0.2, positive + " of seconds", lambda v: v > 0),
         batch_s=p("batch_s", BATCH_S, "a number of seconds in [0, 0.1]",
                   lambda v: 0 <= v <= 0.1),
-        queue_depth=p("queue_depth", 2000, "a positive integer", lambda v: v > 0))
+        queue_depth=p("queue_depth", 2000, "a positive integer", lambda v: v > 0),
+        tcu_node=p("tcu_node", "", "a ROS node name such as /tcu (empty: none)",
+                   lambda v: v == "" or protocol.node_path(v) is not None))
     declared = ["bag_path", "topics", "lockstep", "expected_topics", "config_file", *options]
     unknown = unknown_overrides(getattr(node, "_parameter_overrides", {}), declared)
     if unknown:

@@ -24,6 +24,15 @@ The master is not a hop of a step (``dct_sim.nodes.protocol``):
 
 RunStatus (transient local) is published on every state change and at least every
 ``status_period_s`` while running; ``participants`` lists the names seen (WAITING) or the roster.
+
+A TCU written the ordinary ROS 2 way (``tcu_node``, ``dct-sim run --tcu-style ros``,
+docs/TCU_CONTRACT.md) joins nothing: after the participants, sim_clock waits (within
+``participant_timeout_s``) until the ROS graph shows that node publishing /dct/tcu/command and
+reading /dct/plant/state and /clock (else it fails naming what is missing). During the run the
+plant publishes /clock after every PlantState (sim_clock publishes none of its own then: an older
+time would make the TCU's sim-time timer jump back); the actuator waits at every ``tcu_period_s``
+for the node's command. A run that stalls there fails naming the TCU; instead of a RESEND
+sim_clock then re-publishes /clock (the TCU's /clock reader is best effort, depth 1).
 """
 from __future__ import annotations
 
@@ -32,7 +41,7 @@ import sys
 import time
 
 from dct_sim.nodes.common import (MASTER_LOST_AFTER_S, Spinner, Terminated, main_entry,
-                                   set_stamp, use_sim_time)
+                                   ros_tcu_parameters, set_stamp, use_sim_time)
 from dct_sim.nodes import announce, protocol as P
 from dct_sim.ros_params import NODE_SECTIONS, declare_config, node_parameter
 
@@ -40,7 +49,8 @@ DEFAULT_PARTICIPANTS = list(P.ROLES)
 FIRST_STEP_TIMEOUT_S = 10.0   # the first steps may wait for discovery among fresh participants
 OWN_PARAMS = ("participants", "participant_timeout_s", "stall_timeout_s", "heartbeat_timeout_s",
               "resend_after_s", "realtime", "run_id", "settle_s", "status_period_s",
-              "participant_pids")
+              "participant_pids", "tcu_node", "tcu_period_s")
+ROS_TCU_SETTLE_S = 0.3        # the ROS-style TCU seen this long in the graph: every side matched
 
 
 def process_state(pid: int) -> str | None:
@@ -113,6 +123,11 @@ class SimClock(_node_base()):  # type: ignore[misc]
             "processes of the participants on this machine: one that exits or is stopped fails "
             "the run at once, named")
         self.pids = _pid_map(x for x in pids if x)
+        self.tcu_node, self.tcu_period_s = ros_tcu_parameters(self)
+        if self.tcu_node:                        # it joins nothing (module doc)
+            self.participants = [n for n in self.participants if n != "tcu"] or ["plant"]
+        self.ros_tcu_found = False
+        self.actuator_note = ""                  # the actuator's heartbeat: what it waits for
         self.config = declare_config(p, NODE_SECTIONS["sim_clock"], extra=OWN_PARAMS)
         use_sim_time(self)
         self.run_id = run_id or random.SystemRandom().randrange(1, 0xFFFFFFFF)
@@ -251,6 +266,8 @@ class SimClock(_node_base()):  # type: ignore[misc]
             self.foreign_by[name] = msg.foreign_messages
             if msg.foreign_publisher:
                 self.foreign_names.setdefault(msg.foreign_publisher, None)
+        if name == "actuator" and kind == P.HEARTBEAT:
+            self.actuator_note = msg.note
         if name == "plant":
             self.phase = msg.phase
             self.late = (msg.late_periods, msg.lateness_p50_s, msg.lateness_p99_s,
@@ -283,6 +300,8 @@ class SimClock(_node_base()):  # type: ignore[misc]
         m.state = self.state
         m.reason = reason
         m.participants = sorted(self.seen) if self.state == RS.STATE_WAITING else list(self.roster)
+        if self.tcu_node and self.ros_tcu_found and self.state == RS.STATE_WAITING:
+            m.participants.append(self.tcu_node)
         m.phase = self.phase
         m.late_periods, m.lateness_p50_s, m.lateness_p99_s, m.lateness_max_s = self.late
         m.overruns = self.late[0]
@@ -295,13 +314,19 @@ class SimClock(_node_base()):  # type: ignore[misc]
         self._status_pub.publish(m)
 
     def tcu_label(self) -> str:
+        if self.tcu_node:
+            return f"tcu (clock-gated: {self.tcu_node} every {self.tcu_period_s:g} s)"
         if "tcu" in self.roster:
             return "tcu (lockstep)"
         if "tcu" in self.free:
             return "tcu (free-running)"
         return "none"
 
-    def publish_clock(self) -> None:
+    def publish_clock(self, ros_tcu: bool = False) -> None:
+        """/clock = the plant's last step. With a ROS-style TCU the plant publishes /clock
+        itself (module doc): only ``ros_tcu`` (a stalled gate: the same time again)."""
+        if self.tcu_node and not ros_tcu:
+            return
         ns = int(round(self.plant_step() * self.h * 1e9))
         c = self._clock_msg.clock
         c.sec, c.nanosec = divmod(ns, 1_000_000_000)
@@ -372,6 +397,57 @@ class SimClock(_node_base()):  # type: ignore[misc]
                 return False
             spin_once(0.05)
 
+    def _ros_tcu_problem(self) -> str | None:
+        """What the ROS graph does not (yet) show of the ROS-style TCU, or None."""
+        T, name = self._topic_names, self.tcu_node
+        try:
+            nodes = [(ns.rstrip("/") + "/" + n) for n, ns in self.get_node_names_and_namespaces()]
+        except Exception:   # noqa: BLE001
+            nodes = []
+        if name not in nodes:
+            others = [n for n in nodes if n not in self._own_nodes()]
+            return ("not found on this ROS domain (other nodes seen: "
+                    + (", ".join(others[:8]) or "none") + ")")
+        if not P.endpoints_of(self, T.TCU_COMMAND, name, True):
+            return f"found, but it publishes nothing on {T.TCU_COMMAND}"
+        if not P.endpoints_of(self, T.PLANT_STATE, name, False):
+            return f"found, but it does not subscribe {T.PLANT_STATE}"
+        if not P.endpoints_of(self, T.CLOCK, name, False):
+            return ("found, but it does not subscribe /clock: its timers are not on sim time "
+                    "(start it with use_sim_time true: --ros-args -p use_sim_time:=true)")
+        return None
+
+    def _own_nodes(self) -> set[str]:
+        return {"/" + n for n in P.ROLES} | {"/sim_clock", "/dct_sim_run_watcher"}
+
+    def _wait_for_ros_tcu(self, spin_once, t0: float) -> bool:
+        """Until the graph shows the ROS-style TCU with its topics (module doc), for
+        ``ROS_TCU_SETTLE_S``, or ``participant_timeout_s`` from ``t0``."""
+        found_at, last_status = None, -1.0
+        while True:
+            now = time.monotonic()
+            problem = self._ros_tcu_problem()
+            if problem is None:
+                if found_at is None:
+                    found_at = now
+                    self.ros_tcu_found = True
+                    self.get_logger().info(
+                        f"TCU node {self.tcu_node} found (publishes /dct/tcu/command, reads "
+                        f"/dct/plant/state and /clock): clock-gated every {self.tcu_period_s:g} s")
+                    last_status = -1.0
+                if now - found_at >= ROS_TCU_SETTLE_S:
+                    return True
+            else:
+                found_at, self.ros_tcu_found = None, False
+            if now - last_status >= self.status_period_s:
+                last_status = now
+                self.publish_status()
+            if now - t0 > self.participant_timeout_s:
+                self.reason = (f"TCU node {self.tcu_node} (--tcu-style ros) {problem}, after "
+                               f"{self.participant_timeout_s:g} s")
+                return False
+            spin_once(0.05)
+
     def _send_tick(self, command: int) -> None:
         """START / STOP (step: the plant's) or RESEND (step: re-send from there,
         ``protocol.resend_from``)."""
@@ -428,7 +504,10 @@ class SimClock(_node_base()):  # type: ignore[misc]
             idle = now - self.last_move
             if idle >= self.resend_after_s and now - last_resend >= self.resend_after_s:
                 last_resend = now
-                self._send_tick(P.RESEND)
+                if self._gate_waiting() is not None:
+                    self.publish_clock(ros_tcu=True)   # the TCU's: nothing else is missing
+                else:
+                    self._send_tick(P.RESEND)
             limit = self.stall_timeout_s if self.completed.get("plant", -1) > 2 else \
                 max(self.stall_timeout_s, FIRST_STEP_TIMEOUT_S)
             if idle >= limit:
@@ -455,9 +534,28 @@ class SimClock(_node_base()):  # type: ignore[misc]
         return self._finish(self._RS.STATE_FAILED,
                             f"run stalled at step {k} (t = {k * self.h:.6g} s): " + "; ".join(parts))
 
+    def _gate_waiting(self) -> int | None:
+        """The step at which the run waits for the ROS-style TCU's command, if it does."""
+        if not self.tcu_node:
+            return None
+        who = P.culprit(self.roster, self.completed, self.final_step, False)
+        m = P.gate_every(self.tcu_period_s, self.h)
+        if who is None or who[0] != "actuator" or not m or who[1] <= 0 or who[1] % m:
+            return None
+        return who[1]
+
     def _stalled(self, idle: float) -> int:
         who = P.culprit(self.roster, self.completed, self.final_step, "tcu" in self.roster)
         k = self.plant_step()
+        gate = self._gate_waiting()
+        if gate is not None:
+            t = gate * self.h
+            return self._finish(self._RS.STATE_FAILED, (
+                f"run stalled at step {k} (t = {t:.6g} s): TCU node {self.tcu_node} sent no "
+                f"command stamped {t:.6g} s for {idle:.1f} s (the run waits for its command at "
+                f"every {self.tcu_period_s:g} s of sim time"
+                + (f"; actuator: {self.actuator_note}" if self.actuator_note else "")
+                + "; is it running, with use_sim_time and a timer on sim time?)"))
         if who is not None:
             name, step = who
             never = "" if name in self.started else \
@@ -478,7 +576,10 @@ class SimClock(_node_base()):  # type: ignore[misc]
         announce.ready(self, "sim_clock", ", ".join(self.participants) + " to join",
                        joined=False)
         try:
+            t0 = time.monotonic()
             if not self._wait_for_participants(spinner.spin_once):
+                return self._finish(self._RS.STATE_FAILED, self.reason)
+            if self.tcu_node and not self._wait_for_ros_tcu(spinner.spin_once, t0):
                 return self._finish(self._RS.STATE_FAILED, self.reason)
             return self._run(spinner.spin_once)
         except (KeyboardInterrupt, Terminated) as err:
