@@ -734,7 +734,8 @@ def run(args) -> int:
             if args.tcu == "external" and not waited_tcu and watcher.last is not None and \
                     watcher.last.state == watcher.RS.STATE_WAITING and \
                     (ros_tcu[0] if ros_tcu else "tcu") not in watcher.last.participants and \
-                    now - t_start > 3.0:
+                    (not ros_tcu or set(participants) <= set(watcher.last.participants)) and \
+                    now - t_start > 3.0:        # (ros: looked for once ours have joined)
                 waited_tcu = True
                 printer.say((f"dct-sim run: waiting for your TCU node {ros_tcu[0]} (use_sim_time"
                              " true, reading /dct/plant/state and /clock, publishing "
@@ -1048,6 +1049,10 @@ def _report(args, nodes, codes, status, out, engine, h, wall, summary_path, log_
               f"lateness p50 {rt['lateness_p50_s'] * 1e3:.3f} ms, p99 "
               f"{rt['lateness_p99_s'] * 1e3:.3f} ms, max {rt['lateness_max_s'] * 1e3:.3f} ms"
               + (f" (SCHED_FIFO {args.sched_fifo})" if args.sched_fifo else ""))
+    if status is not None and status.foreign_messages:      # e.g. another node's commands
+        who = ", ".join(list(status.foreign_publishers)[:4]) or "publishers not named"
+        print(f"dct-sim run: warning: ignored {status.foreign_messages} messages from outside "
+              f"the run: {who}", file=sys.stderr)
     if status is not None and status.rejected_messages:
         print(f"  rejected inputs        {status.rejected_messages} (bad or stale messages, "
               "ignored; see the node logs)")

@@ -19,11 +19,25 @@ pytest.importorskip("dct_interfaces.msg", reason="dct_interfaces not built (run 
 DCT_SIM = str(VENV_BIN / "dct-sim")
 
 
-@pytest.mark.parametrize("example", ["lockstep_tcu.py", "free_running_tcu.py"])
+@pytest.mark.parametrize("example", ["lockstep_tcu.py", "free_running_tcu.py", "ros_style_tcu.py"])
 def test_example_is_plain_rclpy_and_short(example):
     text = (REPO / "examples" / example).read_text()
     assert "dct_sim" not in text.replace("dct-sim run", "")
     assert len(text.splitlines()) < 80
+
+
+def test_ros_style_example_is_a_tutorial_node():
+    """Written as the ROS 2 tutorials teach (issue 21): a Node class and main(), use_sim_time,
+    a 10 ms timer on sim time, a subscription holding the latest state, commands stamped with
+    the current sim time -- and nothing of our protocol (no JOIN, heartbeat, run id, tick)."""
+    text = (REPO / "examples" / "ros_style_tcu.py").read_text()
+    assert 40 <= len(text.splitlines()) <= 80
+    for needed in ("class RosStyleTcu(Node)", "def main():", '"use_sim_time", value=True',
+                   "create_timer(PERIOD_S", "PERIOD_S = 0.01", "create_subscription(PlantState",
+                   "self.latest = msg", "self.get_clock().now()", "header.stamp = now.to_msg()"):
+        assert needed in text, needed
+    for protocol in ("LockstepAck", "LockstepTick", "/dct/lockstep", "run_id", "STEADY_TIME"):
+        assert protocol not in text, protocol
 
 
 def _run_external(procs, tmp_path, example: str, *extra: str) -> tuple[dict, object]:

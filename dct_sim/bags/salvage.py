@@ -58,6 +58,8 @@ def inspect_cut_short(bag_dir: str | os.PathLike) -> Salvage:
                                 p = cdr.stamped_prefix(record.data)
                             except cdr.CdrError:
                                 continue
+                            if p.run_id == 0:      # no run: a free-running/ROS-style TCU's
+                                continue           # commands (run_id 0)
                             if p.run_id not in steps:
                                 steps[p.run_id] = {}
                                 runs.append(p.run_id)
