@@ -140,3 +140,16 @@ def test_a_ros_style_tcu_that_stops_answering_is_named(procs, tmp_path):
     assert "TCU node /quiet_tcu sent no command stamped 0.05 s" in line[0], line[0]
     assert no_traceback([err])
     tcu.stop()
+
+
+@pytest.mark.parametrize("args, culprit", [
+    (["--tcu-period", "0.0015"], "--tcu-period 0.0015: expected a positive multiple of the "
+                                 "exchange step (0.001 s)"),
+    (["--tcu-node", "9bad"], "--tcu-node '9bad'"),
+])
+def test_bad_ros_style_options_are_refused_in_one_line(tmp_path, args, culprit):
+    from cli_support import run_cli
+    r = run_cli([DCT_SIM, "run", "--tcu", "external", "--tcu-style", "ros", *args,
+                 "--out", str(tmp_path / "bag")], timeout=60)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and culprit in r.stderr, r.stderr
+    assert not (tmp_path / "bag").exists()
