@@ -230,10 +230,11 @@ class PlantNode(LockstepNode):
         deadline = time.monotonic() + timeout_s
         state_pub = next(pub for _, _, pub, topic in self._outputs if topic == T.PLANT_STATE)
         want = self.P.consumers(T.PLANT_STATE, spec.roster) + 1
+        clocks = 1 + ("recorder" in spec.roster)          # the TCU's, the recorder's
         while not (self.P.endpoints_of(self, T.PLANT_STATE, self.tcu_node, False)
                    and self.P.endpoints_of(self, T.CLOCK, self.tcu_node, False)
                    and state_pub.get_subscription_count() >= want
-                   and self._clock_pub.get_subscription_count() >= 1):
+                   and self._clock_pub.get_subscription_count() >= clocks):
             if time.monotonic() > deadline:
                 self.get_logger().warning(
                     f"TCU node {self.tcu_node}: its /dct/plant/state and /clock readers not "
