@@ -4,7 +4,7 @@
 10 ms timer on sim time), the paper scenario, run in turns.
 
     .venv/bin/python benchmarks/ros_tcu.py [--runs 3] [--exchange-step S] [--tcu-period S]
-                                           [--tcu-queue-depth N]
+                                           [--tcu-queue-depth N] [--clock-period S]
 
 The example TCU is started once (long-lived, as a user's terminal) on a private domain; each run
 is one whole `dct-sim run --quiet`. Per run it prints the steps, the lockstep's wall time (what
@@ -92,6 +92,7 @@ def main() -> int:
     ap.add_argument("--exchange-step", type=float, default=None)
     ap.add_argument("--tcu-period", type=float, default=None)
     ap.add_argument("--tcu-queue-depth", type=int, default=None)
+    ap.add_argument("--clock-period", type=float, default=None)
     args = ap.parse_args()
     domain = rosenv.pick_quiet_domain_id()
     env = rosenv.ros_child_env(domain_id=domain)
@@ -101,6 +102,8 @@ def main() -> int:
         ros += ["--tcu-period", repr(args.tcu_period)]
     if args.tcu_queue_depth:
         ros += ["--tcu-queue-depth", str(args.tcu_queue_depth)]
+    if args.clock_period:
+        ros += ["--clock-period", repr(args.clock_period)]
     tcu = subprocess.Popen([sys.executable, str(ROOT / "examples" / "ros_style_tcu.py")],
                            env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                            stderr=subprocess.DEVNULL, start_new_session=True)

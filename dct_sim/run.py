@@ -92,6 +92,11 @@ def add_arguments(parser) -> None:
     parser.add_argument("--tcu-node", default=None, metavar="/NAME",
                         help="--tcu-style ros: the ROS node whose commands are used (default "
                              "/tcu); any other node's are counted and ignored")
+    parser.add_argument("--clock-period", type=float, default=None, metavar="S",
+                        help="--tcu-style ros: /clock period, a multiple of the exchange step "
+                             "that divides --tcu-period (default: --tcu-period; finer is "
+                             "smoother sim time, but a TCU that falls behind may then read an "
+                             "older state, docs/TCU_CONTRACT.md)")
     parser.add_argument("--tcu-queue-depth", type=int, default=None, metavar="N",
                         help="--tcu-style ros: depth of your TCU's /dct/plant/state "
                              "subscription (default 10, as create_subscription(..., 10)): the "
@@ -395,13 +400,14 @@ def _container_argv(plan: dict, env: dict, log_dir: Path) -> list[str]:
             str(path)]
 
 
-def ros_tcu_options(args, h: float) -> tuple[str, float, int] | None:
-    """``--tcu-style ros`` and its options, checked: (node, period, queue depth) or None
-    (UserError)."""
+def ros_tcu_options(args, h: float) -> tuple[str, float, int, float] | None:
+    """``--tcu-style ros`` and its options, checked: (node, period, queue depth, clock period)
+    or None (UserError)."""
     from dct_sim.nodes.protocol import gate_every, node_path
     if getattr(args, "tcu_style", "dct") != "ros":
         for opt, value in (("--tcu-period", args.tcu_period), ("--tcu-node", args.tcu_node),
-                           ("--tcu-queue-depth", args.tcu_queue_depth)):
+                           ("--tcu-queue-depth", args.tcu_queue_depth),
+                           ("--clock-period", args.clock_period)):
             if value is not None:
                 raise UserError(f"{opt}: applies to --tcu-style ros only")
         return None
@@ -419,7 +425,12 @@ def ros_tcu_options(args, h: float) -> tuple[str, float, int] | None:
     depth = 10 if args.tcu_queue_depth is None else args.tcu_queue_depth
     if not 1 <= depth <= 100:
         raise UserError(f"--tcu-queue-depth {depth}: expected 1..100")
-    return node, float(period), depth
+    clock = period if args.clock_period is None else args.clock_period
+    c = gate_every(clock, h) if math.isfinite(clock) else None
+    if c is None or gate_every(period, h) % c:
+        raise UserError(f"--clock-period {clock:g}: expected a multiple of the exchange step "
+                        f"({h:g} s) that divides --tcu-period ({period:g} s)")
+    return node, float(period), depth, float(clock)
 
 
 def _argv(name: str, env: dict, params: list[str]) -> list[str]:
@@ -565,7 +576,7 @@ def run(args) -> int:
         raise UserError(f"--exchange-step {h}: expected {step_count_problem(sc.end_time_s, h)}")
     if not (0 < args.tcu_rate <= 1e5):
         raise UserError(f"--tcu-rate {args.tcu_rate}: expected a rate in (0, 100000] Hz")
-    ros_tcu = ros_tcu_options(args, h)               # (node, period, depth) or None
+    ros_tcu = ros_tcu_options(args, h)         # (node, period, depth, clock) or None
     if not (args.join_timeout > 0):
         raise UserError(f"--join-timeout {args.join_timeout}: expected a positive number of s")
     if args.sched_fifo is not None:
@@ -636,7 +647,8 @@ def run(args) -> int:
         for n in ("actuator", "plant", "sim_clock"):
             plan[n] = plan[n] + gated
         plan["recorder"] = plan["recorder"] + [f"tcu_node:={ros_tcu[0]}"]
-        plan["plant"] = plan["plant"] + [f"tcu_queue_depth:={ros_tcu[2]}"]
+        plan["plant"] = plan["plant"] + [f"tcu_queue_depth:={ros_tcu[2]}",
+                                         f"clock_period_s:={ros_tcu[3]!r}"]
         for n in ("engine", "actuator", "plant", "sim_clock"):   # /clock at every step would
             plan[n] = plan[n] + ["use_sim_time:=false"]           # wake each of them
     if replace:

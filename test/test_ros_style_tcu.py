@@ -106,11 +106,13 @@ def test_ros_style_tcu_is_clock_gated_deterministic_and_alone(procs, tmp_path):
     # the intruder's commands were ignored (same bag) and named
     assert "ignored" in run2.stderr() and "/intruder" in run2.stderr(), run2.stderr()
 
-    # gated: /clock at every exchange step; at every 10 ms the command stamped with that time,
-    # computed from the state of that time (the example puts the state's step in its command)
+    # gated: /clock at t = 0, every 10 ms and the last step; at every 10 ms the command stamped
+    # with that time, computed from the state of that time (the example puts the state's step
+    # in its command)
     for bag in ("bag1", "bag2"):
         gates, clocks = _gates(tmp_path / bag)
-        assert sorted(set(clocks)) == [k * H_NS for k in range(len(s1))]
+        last = len(s1) - 1
+        assert sorted(set(clocks)) == [k * H_NS for k in range(last + 1) if k % 10 == 0 or k == last]
         assert gates and all(stamp == k * H_NS and used == k for k, (stamp, used) in gates.items()), \
             gates
 

@@ -11,18 +11,20 @@ a step whose computation ends after that deadline is a late period (lateness = h
 reported in every heartbeat and in the run status.
 
 A TCU written the ordinary ROS 2 way (``tcu_node`` set, ``dct-sim run --tcu-style ros``,
-docs/TCU_CONTRACT.md): after every PlantState(k) the plant publishes /clock = t_k, so the state
-of t_k is in every reader's queue before sim time reaches t_k (both go out from this thread, in
-this order, through each reader's one transport queue). At each multiple of ``tcu_period_s``
-(the TCU's timer fires there) PlantState(k) goes out ``tcu_queue_depth`` times before /clock:
-the TCU's keep-last queue of that depth then holds nothing older, so whichever message its
-executor takes with the /clock that fires its timer, its latest state is t_k's even when it
-has fallen behind (the copies are byte-equal: the other nodes ignore them as repeats, the
-recorder records one). It waits, before a run's first message, until the named node reads
-/dct/plant/state and /clock.
+docs/TCU_CONTRACT.md "The ordinary ROS 2 way"): the plant publishes /clock = t_k after
+PlantState(k) at every multiple of ``clock_period_s`` (default: ``tcu_period_s``, where the
+TCU's timer fires) and after the run's last state, from this thread: the state of t_k is in
+every reader's queue before sim time reaches t_k (each reader's one transport queue keeps the
+order). At each multiple of ``tcu_period_s`` PlantState(k) goes out ``tcu_queue_depth`` times
+before /clock: the TCU's keep-last queue of that depth then holds nothing older, so whichever
+message its executor takes with the /clock that fires its timer, its latest state is t_k's even
+when it has fallen behind (the copies are byte-equal: the other nodes ignore them as repeats,
+the recorder records one). sim_clock publishes the run's /clock of t = 0 before START. It
+waits, before a run's first message, until the named node reads /dct/plant/state and /clock.
 
 Parameters: ``config_file``, ``powertrain.*``, ``synchroniser.*``, ``vehicle.*``, ``scenario.*``;
-``tcu_node`` (empty: no ROS-style TCU), ``tcu_period_s``, ``tcu_queue_depth``.
+``tcu_node`` (empty: no ROS-style TCU), ``tcu_period_s``, ``tcu_queue_depth``,
+``clock_period_s``.
 """
 from __future__ import annotations
 
@@ -64,7 +66,8 @@ class PlantNode(LockstepNode):
 
     def __init__(self):
         super().__init__("plant", NODE_SECTIONS["plant"],
-                         extra_params=("tcu_node", "tcu_period_s", "tcu_queue_depth"))
+                         extra_params=("tcu_node", "tcu_period_s", "tcu_queue_depth",
+                                       "clock_period_s"))
         from dct_interfaces.msg import ActuatorOutput, EngineOutput, LockstepAck, PlantState
         from dct_sim import topics as T
         from dct_sim.nodes.wire import codec
@@ -74,7 +77,11 @@ class PlantNode(LockstepNode):
             self, "tcu_queue_depth", 10, "an integer 1..100", lambda v: 1 <= v <= 100,
             "depth of the ROS-style TCU's PlantState subscription: the state of each of its "
             "periods goes out that many times (module doc)")
-        self.gate_m = 0
+        self.clock_period_s = node_parameter(
+            self, "clock_period_s", 0.0, "a number of seconds >= 0 (0: tcu_period_s)",
+            lambda v: v >= 0, "/clock period with a ROS-style TCU, a divisor of tcu_period_s "
+            "(finer: smoother sim time, but a TCU that falls behind may read an older state)")
+        self.gate_m = self.clock_m = 0
         self._clock_pub = None
         if self.tcu_node:                     # /clock after every PlantState (module doc)
             from rosgraph_msgs.msg import Clock
@@ -153,6 +160,8 @@ class PlantNode(LockstepNode):
         if self.tcu_node:
             self.gate_m = self.P.gate_every(self.tcu_period_s, self.h) or \
                 max(1, round(self.tcu_period_s / self.h))
+            c = self.P.gate_every(self.clock_period_s, self.h) if self.clock_period_s else None
+            self.clock_m = c if c and self.gate_m % c == 0 else self.gate_m
         self.clock = RunClock.from_times(self.h, spec.end_time_s, spec.end_after_lockup_s)
         self.state, self.out = self.model.initial()
         self._t0_wall = time.monotonic()
@@ -167,11 +176,12 @@ class PlantNode(LockstepNode):
         data = self._codec.encode(stamp_ns, self.run_id, step, plant_state_fields(out, final),
                                   plant_state_tail(out))
         self._send(data, step)
-        if self._clock_pub is not None:
-            if self.gate_m and step % self.gate_m == 0 and step > 0:
+        if self._clock_pub is not None and step > 0:          # t = 0: sim_clock's, before START
+            if step % self.gate_m == 0:
                 for _ in range(self.tcu_queue_depth - 1):    # flush the TCU's queue (module doc)
                     self._state_raw(data)
-            self._clock_raw(clock_cdr(stamp_ns))      # after the state: sim time reaches t_k
+            if step % self.clock_m == 0 or final:
+                self._clock_raw(clock_cdr(stamp_ns))  # after the state: sim time reaches t_k
         if final:
             self._stepping_wall_s = time.monotonic() - self._t0_wall
         return final
@@ -212,14 +222,6 @@ class PlantNode(LockstepNode):
                 self.lateness.append(0.0)
                 time.sleep(-late)
         return self._publish(k + 1, self.out)
-
-    def _resend(self, from_step: int) -> None:
-        super()._resend(from_step)
-        kept = self._state_kept
-        if self._clock_pub is not None and self.running and kept:
-            for _ in range(self.tcu_queue_depth - 1):     # the latest again, after the older
-                self._state_raw(kept[-1][1])
-            self._clock_raw(clock_cdr(int(round(kept[-1][0] * self.h * 1e9))))
 
     def _await_readers(self, spec, timeout_s: float = MATCH_TIMEOUT_S) -> None:
         super()._await_readers(spec, timeout_s)

@@ -28,10 +28,11 @@ RunStatus (transient local) is published on every state change and at least ever
 A TCU written the ordinary ROS 2 way (``tcu_node``, ``dct-sim run --tcu-style ros``,
 docs/TCU_CONTRACT.md) joins nothing: after the participants, sim_clock waits (within
 ``participant_timeout_s``) until the ROS graph shows that node publishing /dct/tcu/command and
-reading /dct/plant/state and /clock (else it fails naming what is missing). During the run the
-plant publishes /clock after every PlantState (sim_clock publishes none of its own then: an older
-time would make the TCU's sim-time timer jump back); the actuator waits at every ``tcu_period_s``
-for the node's command. A run that stalls there fails naming the TCU; instead of a RESEND
+reading /dct/plant/state and /clock (else it fails naming what is missing), publishes /clock
+t = 0 (the TCU's timer then first fires one period later) and waits 0.3 s more. During the run
+the plant publishes /clock after the PlantState of every TCU period (``dct_sim.nodes.plant``;
+sim_clock publishes none of its own then: an older time would make the TCU's sim-time timer
+jump back); the actuator waits at every ``tcu_period_s`` for the node's command. A run that stalls there fails naming the TCU; instead of a RESEND
 sim_clock then re-publishes /clock (the TCU's /clock reader is best effort, depth 1).
 """
 from __future__ import annotations
@@ -430,7 +431,7 @@ class SimClock(_node_base()):  # type: ignore[misc]
     def _wait_for_ros_tcu(self, spin_once, t0: float) -> bool:
         """Until the graph shows the ROS-style TCU with its topics (module doc), for
         ``ROS_TCU_SETTLE_S``, or ``participant_timeout_s`` from ``t0``."""
-        found_at, last_status = None, -1.0
+        found_at, last_status, clock_again = None, -1.0, False
         while True:
             now = time.monotonic()
             problem = self._ros_tcu_problem()
@@ -438,14 +439,19 @@ class SimClock(_node_base()):  # type: ignore[misc]
                 if found_at is None:
                     found_at = now
                     self.ros_tcu_found = True
+                    self.publish_clock(ros_tcu=True)     # t = 0: its timer's phase, taken
+                                                         # before the run (plant module doc)
                     self.get_logger().info(
                         f"TCU node {self.tcu_node} found (publishes /dct/tcu/command, reads "
                         f"/dct/plant/state and /clock): clock-gated every {self.tcu_period_s:g} s")
                     last_status = -1.0
+                if not clock_again and now - found_at >= ROS_TCU_SETTLE_S / 3:
+                    clock_again = True                   # once more (a reader matched late),
+                    self.publish_clock(ros_tcu=True)     # well before START
                 if now - found_at >= ROS_TCU_SETTLE_S:
                     return True
             else:
-                found_at, self.ros_tcu_found = None, False
+                found_at, self.ros_tcu_found, clock_again = None, False, False
             if now - last_status >= self.status_period_s:
                 last_status = now
                 self.publish_status()
