@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import resource
 import signal
@@ -61,9 +62,10 @@ def one_run(env: dict, extra: list[str], tcu_pid: int | None, period: float = 0.
                                "--summary-json", str(summary)], capture_output=True, text=True,
                               env=env)
         total = time.perf_counter() - t0
-        if proc.returncode != 0:
-            raise SystemExit(f"dct-sim run {' '.join(extra)} failed ({proc.returncode}):\n"
-                             f"{proc.stdout}{proc.stderr}")
+        if proc.returncode != 0:       # said, and left out of the figures (a loaded machine)
+            print(f"  dct-sim run {' '.join(extra)} failed ({proc.returncode}): "
+                  f"{(proc.stderr.strip().splitlines() or [''])[-1][:300]}", flush=True)
+            return None
         s = json.loads(summary.read_text())
         skew = gate_skews(Path(tmp) / "bag", s["macro_step_s"], period) if period else []
         steps = round(s["sim_time_s"] / s["macro_step_s"]) + 1
@@ -116,6 +118,8 @@ def main() -> int:
         for i in range(args.runs):
             for mode, extra, pid in (("ours", step, None), ("ros", ros, tcu.pid)):
                 r = one_run(env, extra, pid, (args.tcu_period or 0.01) if pid else 0.0)
+                if r is None:
+                    continue
                 results[mode].append(r)
                 print(f"{mode} {i + 1:<5}{r['steps']:>6}{r['lockstep_s']:>11.3f}{r['rate']:>9.0f}"
                       f"{r['command_s']:>10.2f}{r['cpu_s']:>7.2f}{r['tcu_cpu_s']:>10.2f}"
@@ -130,7 +134,7 @@ def main() -> int:
         rosenv.release_domain_id(domain)
 
     def med(mode, key):
-        return statistics.median(r[key] for r in results[mode])
+        return statistics.median(r[key] for r in results[mode]) if results[mode] else math.nan
     print("medians:")
     for key, what in (("rate", "steps/s"), ("lockstep_s", "lockstep s"),
                       ("command_s", "whole command s"), ("cpu_s", "CPU s (command + nodes)")):

@@ -83,9 +83,9 @@ def add_arguments(parser) -> None:
                         help="with --tcu external: dct: your TCU joins our protocol (JOIN, "
                              "heartbeats; default); ros: an unmodified ROS 2 node "
                              "(use_sim_time, a timer on sim time, /dct/plant/state in, "
-                             "/dct/tcu/command out): /clock advances every exchange step and "
-                             "the run waits at every --tcu-period for its command stamped with "
-                             "that time (docs/TCU_CONTRACT.md, \"the ordinary ROS 2 way\")")
+                             "/dct/tcu/command out): /clock advances by --tcu-period (or "
+                             "--clock-period) and the run waits at every --tcu-period for its "
+                             "command stamped with that time (docs/TCU_CONTRACT.md, \"the ordinary ROS 2 way\")")
     parser.add_argument("--tcu-period", type=float, default=None, metavar="S",
                         help="--tcu-style ros: the TCU's control period, a multiple of the "
                              "exchange step (default 0.01 s)")
