@@ -67,8 +67,8 @@ class ActuatorNode(LockstepNode):
     def reset(self) -> None:
         self.state = None
         self._out = None
+        self.latest_command = None    # a new run: no command yet (none of an earlier run's)
         if self.tcu_node:                       # a ROS-style TCU: nothing held across runs
-            self.latest_command = None
             self._gated, self._unknown, self._wait_since, self._off_grid = {}, [], None, ""
 
     # -- a TCU written the ordinary ROS 2 way (module doc) ----------------------------------
