@@ -159,7 +159,7 @@ def _read_run(path, run_id, macro_step_s, verify, allow_partial) -> dict:
             if run_id in running_ns and run_id in ended_ns else None}
 
 
-def _latest_free_commands(run: dict, steps: int) -> dict[int, object]:
+def _latest_free_commands(run: dict, steps: int, any_run: bool = False) -> dict[int, object]:
     """Step -> the run_id-0 command in force for it: the one its ActuatorOutput says it applied
     (stamp and step, ``command_*``), else the latest one recorded before the step's
     ActuatorOutput (the actuator uses the latest command it received; the recorder may write a
@@ -178,7 +178,7 @@ def _latest_free_commands(run: dict, steps: int) -> dict[int, object]:
             i += 1
         a = outputs.get(k)
         if a is not None and getattr(a, "command_valid", False) and \
-                int(getattr(a, "command_run_id", 1)) == 0:
+                (any_run or int(getattr(a, "command_run_id", 1)) == 0):
             s = a.command_stamp
             used = by_id.get((int(s.sec) * 1_000_000_000 + int(s.nanosec), int(a.command_step)))
             if used is not None:
@@ -210,13 +210,17 @@ def series_from_bag(path: str | os.PathLike, macro_step_s: float | None = None,
     # the TCU: a lockstep participant (commands of the run), free-running (run_id 0) or none
     tcu = "lockstep" if command else "free-running" if run["free_commands"] else "none"
     label = str(getattr(run["status"], "tcu", "") or "")
-    if tcu == "free-running" and label.startswith("tcu (clock-gated"):
+    gated = label.startswith("tcu (clock-gated")
+    if gated:                                   # a ROS-style TCU: its run_id is its own affair
         tcu = label[len("tcu ("):-1]            # "clock-gated: /tcu every 0.01 s"
+        run["free_commands"] = [(-1, m) for _, m in sorted(command.items())] + \
+            run["free_commands"]
+        command = {}
     n = 0
     while n in plant and n in engine and n in actuator and (n in command or tcu != "lockstep"):
         n += 1
     if tcu != "lockstep":
-        command = _latest_free_commands(run, n)
+        command = _latest_free_commands(run, n, any_run=gated)
     if n == 0:
         missing = [t for t in _TOPICS if 0 not in steps[t] and (t != T.TCU_COMMAND or
                                                                 tcu == "lockstep")]
