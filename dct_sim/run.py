@@ -703,6 +703,7 @@ def run(args) -> int:
         failure = None
         died_at = None
         waited_tcu = False
+        tcu_missing_since = None
         released: list[str] = []
         while True:
             watcher.spin(0.05)
@@ -749,11 +750,14 @@ def run(args) -> int:
                 failure = (f"sim_clock (no run status for {hung:.1f} s although its process "
                            "lives: it hangs or was stopped)")
                 break
-            if args.tcu == "external" and not waited_tcu and watcher.last is not None and \
-                    watcher.last.state == watcher.RS.STATE_WAITING and \
-                    (ros_tcu[0] if ros_tcu else "tcu") not in watcher.last.participants and \
-                    (not ros_tcu or set(participants) <= set(watcher.last.participants)) and \
-                    now - t_start > 3.0:        # (ros: looked for once ours have joined)
+            tcu_missing = args.tcu == "external" and watcher.last is not None and \
+                watcher.last.state == watcher.RS.STATE_WAITING and \
+                (ros_tcu[0] if ros_tcu else "tcu") not in watcher.last.participants and \
+                (not ros_tcu or set(participants) <= set(watcher.last.participants))
+            if ros_tcu:                  # looked for once ours have joined: missing 2 s then
+                tcu_missing_since = (tcu_missing_since or now) if tcu_missing else None
+                tcu_missing = tcu_missing and now - tcu_missing_since > 2.0
+            if tcu_missing and not waited_tcu and now - t_start > 3.0:
                 waited_tcu = True
                 printer.say((f"dct-sim run: waiting for your TCU node {ros_tcu[0]} (use_sim_time"
                              " true, reading /dct/plant/state and /clock, publishing "
