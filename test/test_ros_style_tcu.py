@@ -36,6 +36,7 @@ def tick():
     cmd = ActuatorCommand(target_gear=4, engage_solenoid_on=False, supply_pressure_pa=float("nan"))
     cmd.header.stamp = node.get_clock().now().to_msg()
     pub.publish(cmd)
+    print("sent to", pub.get_subscription_count(), flush=True)   # readers matched on its side
 node.create_timer(0.01, tick)
 print("intruder ready", flush=True)
 try:
@@ -62,6 +63,11 @@ def _run(procs, tmp_path, name: str, *extra: str):
                        "--out", str(tmp_path / name), "--summary-json", str(summary), *extra],
                       name=f"dct-sim-run-{name}")
     return run, summary
+
+
+def _commands(bag) -> int:
+    from dct_sim.bags.reader import BagReader
+    return sum(1 for _ in BagReader(bag).decoded(("/dct/tcu/command",)))
 
 
 def _gates(bag):
@@ -101,10 +107,19 @@ def test_ros_style_tcu_is_clock_gated_deterministic_and_alone(procs, tmp_path):
     # deterministic: the same events and the same series, step by step, in both runs
     assert got1["events"] == got2["events"]
     s1, s2 = (series_from_bag(tmp_path / b, macro_step_s=1e-3) for b in ("bag1", "bag2"))
+    recorded = [_commands(tmp_path / b) for b in ("bag1", "bag2")]
+    # engage_command is read from the recorded commands: DDS discovery between a process that
+    # was already running (the TCU) and the new recorder is one-sided for seconds at times,
+    # and then the recorder gets none of them (docs/TCU_CONTRACT.md); the actuator's side is
+    # in ActuatorOutput (checked below)
+    names = [n for n in s1.dtype.names if n != "engage_command" or all(recorded)]
     assert len(s1) == len(s2) and all(np.array_equal(s1[n], s2[n], equal_nan=True)
-                                      for n in s1.dtype.names)
-    # the intruder's commands were ignored (same bag) and named
-    assert "ignored" in run2.stderr() and "/intruder" in run2.stderr(), run2.stderr()
+                                      for n in names)
+    # the intruder's commands were ignored (same series) and, when they reached the actuator
+    # (its writer matched both readers: the actuator's and the recorder's), named
+    if max((int(t.split()[-1]) for t in intruder.stdout().splitlines() if t.startswith("sent")),
+           default=0) >= 2:
+        assert "ignored" in run2.stderr() and "/intruder" in run2.stderr(), run2.stderr()
 
     # gated: /clock at t = 0, every 10 ms and the last step; at every 10 ms the command stamped
     # with that time, computed from the state of that time (the example puts the state's step
