@@ -253,8 +253,9 @@ def crank_phase_section(cfg, out, n=24):
                 f"{summ['peak_hub_contact_force_n']:.0f} |\n")
     out.write(row("mean engine (any)", base))
     sums = []
-    for k in range(n):
-        phase = k * math.pi / n
+    from dct_sim.analysis.engagement import crank_phases
+    for phase in crank_phases(n):
+        phase = float(phase)
         summ = simulate(cfg.replace_scenario(initial_crank_angle_rad=phase), "harmonic").summary()
         sums.append(summ)
         out.write(row(f"{math.degrees(phase):.1f}", summ))
@@ -462,11 +463,160 @@ def engagement_conditioning(cfg, out, m, default_steps, halved_steps):
             last = f"{rel * 100:.2f} %" if label == "halved" else "-"
             out.write(f"| {engine} | {label} | {w:.1f} | {np.median(t):.1f} | {t.min():.1f} | {last} |\n")
         m[f"engagement_worst_nm_{engine}"] = worst[0]
-    out.write(f"\nThe worst case, {m['engagement_worst_nm_mean']:.0f} Nm (mean engine) and "
-              f"{m['engagement_worst_nm_harmonic']:.0f} Nm (harmonic), is the figure to set beside the paper's "
-              "'over 300 Nm'; its change under step halving is the Checks table's convergence check of the "
-              "engagement torque. The single run's figure stays in the summaries, as that run's outcome.\n\n")
+    out.write(f"\nThe worst case over these {n} landings at the shipped crank phase, "
+              f"{m['engagement_worst_nm_mean']:.0f} Nm (mean engine) and "
+              f"{m['engagement_worst_nm_harmonic']:.0f} Nm (harmonic), is step-converged: its change under "
+              "step halving is the Checks table's convergence check of the engagement torque. It is still "
+              "a small sample of one crank phase: over landing x crank phase together (next subsection) "
+              "the worst case is higher, and it is that distribution's p95 and worst case, with their "
+              "intervals, that stand beside the paper's 'over 300 Nm'. The single run's figure stays in "
+              "the summaries as that run's outcome, named so (`dct-sim run` and `dct-sim summary` print "
+              "'at this landing: landing offset ..., crank phase ...' and the study's p95).\n\n")
     m["engagement_worst_change"] = change
+
+
+def engagement_study_section(out, where=None):
+    """The engagement over tooth landing x crank phase (`dct-sim study engagement`): the
+    statistics with their intervals, their convergence in the sample and in the steps, read from
+    the summaries the command wrote (docs/engagement_study/, each naming its command)."""
+    import json
+    from dct_sim.study import engagement as es
+    where = es.SHIPPED_DIR if where is None else where
+    studies = {}
+    for engine in ("harmonic", "mean"):
+        for halved in (False, True):
+            path = where / f"{engine}{'_steps_halved' if halved else ''}.json"
+            if path.exists():
+                studies[engine, halved] = json.loads(path.read_text())
+    if not studies:
+        return
+    out.write("### The engagement as a distribution over tooth landing x crank phase\n\n")
+    out.write("One run's peaks are one sample: where the sleeve teeth land on the dog teeth "
+              f"(`{es.eg.LANDING_KEY}`, "
+              "`dct_sim.analysis.engagement.landing_offsets`: the mid-points of N equal cells of one "
+              "hub pitch) and the crank phase at t = 0 (`scenario.initial_crank_angle_rad`, "
+              "`dct_sim.analysis.engagement.crank_phases`: k pi / M over one firing interval) are "
+              "chance. `dct-sim study engagement` runs the monolith over the N x M grid and reports "
+              "each peak's median, p95, p99 and worst case with 95 % percentile-bootstrap intervals "
+              "(grid points resampled with replacement; the worst case's interval is one-sided, its "
+              "upper end the sample's maximum: it says how much the worst case rests on a few points, "
+              "not how much higher the true one may be). The mean engine's torque does not depend on "
+              "the crank phase, so its grid is landings only. Figures from the summary.json each "
+              "command wrote (docs/engagement_study/; heat maps and distributions: "
+              "[harmonic.png](engagement_study/harmonic.png)).\n\n")
+    out.write("| engine | grid | quantity | median | p95 | p99 | worst |\n|---|---|---|---|---|---|---|\n")
+    for (engine, halved), st in studies.items():
+        if halved:
+            continue
+        for q in es.QUANTITIES:
+            s = st[q]
+            cells = [f"{s[k]:.1f} [{s[k + '_ci95'][0]:.1f}, {s[k + '_ci95'][1]:.1f}]"
+                     for k in ("median", "p95", "p99", "worst")]
+            out.write(f"| {engine} | {st['landings']} x {st['crank_phases']} | {es.LABELS[q]} | "
+                      + " | ".join(cells) + " |\n")
+    for (engine, halved), st in studies.items():
+        if halved:
+            continue
+        e, r = st["engagement_torque_nm"], st["ring_contact_force_n"]
+        out.write(f"\n{engine.capitalize()} engine: the engagement torque's p95 over the {st['runs']} runs is "
+                  f"{e['p95']:.0f} Nm and its worst case {e['worst']:.0f} Nm (median {e['median']:.0f} Nm); "
+                  "a single run's figure (section 2) is one sample of this distribution."
+                  + (" The ring-contact bump is the same in every run: it comes before the landing or the "
+                     "crank phase can matter." if r["median"] == r["worst"] else "")
+                  + (f" {st['runs_without_lockup']} runs did not lock up." if st["runs_without_lockup"] else "")
+                  + "\n")
+    out.write("\nCommands and wall time of the runs (2 local workers, on this shared 2-core machine; the "
+              "command's start-up, statistics and figure add a few seconds):\n\n")
+    for (engine, halved), st in studies.items():
+        out.write(f"- `.venv/bin/{st['command']}`: {st['runs']} runs, {st['wall_time_s']:.0f} s"
+                  + (f" ({st['runs_failed']} failed)" if st["runs_failed"] else "") + "\n")
+    out.write("\n**Convergence in the sample.** Each half grid (every other landing; every other crank "
+              "phase) against the whole: the whole grid doubles the half's sample. *within*: the half "
+              "grid's figure lies inside the whole grid's 95 % interval, i.e. doubling the sample moved "
+              "it by less than the interval.\n\n")
+    out.write("| engine | quantity | half grid | p95: half -> whole | within | worst: half -> whole | within |\n"
+              "|---|---|---|---|---|---|---|\n")
+    for (engine, halved), st in studies.items():
+        if halved:
+            continue
+        for q in es.QUANTITIES:
+            full = st[q]
+            for name, c in full["convergence"].items():
+                cells = []
+                for k in ("p95", "worst"):
+                    rel = c[f"{k}_change"] / full[k] * 100 if full[k] else 0.0
+                    cells += [f"{c[k]:.1f} -> {full[k]:.1f} ({rel:+.1f} %)",
+                              "yes" if c[f"{k}_within"] else "NO"]
+                out.write(f"| {engine} | {q} | {name.replace('_', ' ')} ({c['n']} of {full['n']}) | "
+                          + " | ".join(cells) + " |\n")
+    outside = [f"{engine} {q} {k} ({name.replace('_', ' ')})" for (engine, halved), st in studies.items()
+               if not halved for q in es.QUANTITIES for name, c in st[q]["convergence"].items()
+               for k in ("p95", "worst") if not c[f"{k}_within"]]
+    out.write("\n" + ("Doubling the sample moves every p95 and worst case by less than its interval."
+                      if not outside else
+                      "Doubling the sample moves every p95 and worst case by less than its interval except: "
+                      + "; ".join(outside) + " (the worst case's one-sided interval is narrow; the change "
+                      "is in the table).") + "\n")
+    out.write("\n**Convergence in the steps.** Every step halved (`--steps-halved`: the exchange step and "
+              "the internal ones, `SimConfig.with_internal_steps_scaled(0.5)`), the same grid, change "
+              "against the default steps (`--compare`). Target: p95 and worst case < 5 %.\n\n")
+    out.write("| engine | quantity | median | p95 | p99 | worst | p95 and worst < 5 % |\n"
+              "|---|---|---|---|---|---|---|\n")
+    for (engine, halved), st in studies.items():
+        if not halved or "compared_with" not in st:
+            continue
+        for q, ch in st["compared_with"]["relative_change"].items():
+            ok = abs(ch["p95"]) < 0.05 and abs(ch["worst"]) < 0.05
+            out.write(f"| {engine} | {q} | " + " | ".join(f"{ch[k] * 100:+.2f} %" for k in
+                                                        ("median", "p95", "p99", "worst"))
+                      + f" | {'yes' if ok else 'NO'} |\n")
+    moved = [abs(ch[k]) for (engine, halved), st in studies.items() if halved and "compared_with" in st
+             for ch in st["compared_with"]["relative_change"].values() for k in ("p95", "worst")]
+    if moved:
+        out.write(f"\nWhere one run's engagement torque moves by up to tens of percent from one step level to "
+                  f"the next (the tables above), the distribution's p95 and worst case move by at most "
+                  f"{max(moved) * 100:.1f} % when every step is halved"
+                  + (": within the 5 % target." if max(moved) < 0.05 else ": NOT within the 5 % target.")
+                  + "\n")
+    out.write("\n")
+
+
+def contact_ranges_section(out, where=None):
+    """Contact parameters as ranges (tools/contact_ranges.py's tornado, from the file it wrote)."""
+    import json
+    from dct_sim.study import engagement as es
+    path = (es.SHIPPED_DIR if where is None else where) / "contact_ranges.json"
+    if not path.exists():
+        return
+    sys.path.insert(0, str(ROOT / "tools"))
+    import contact_ranges as cr
+    res = json.loads(path.read_text())
+    base = res["variants"][0]
+    out.write("### Contact parameters as ranges\n\n")
+    out.write("The contact stiffnesses and dampings of `synchroniser.contact` and the lumped sleeve mass are "
+              "set from physics (config/synchroniser.yaml gives each reason), not from the paper, and each is "
+              "uncertain by 2-3x. Each variant below is the same study as above on a "
+              f"{res['grid']} grid ({res['engine']} engine) with one value changed (`dct-sim study engagement "
+              "--set KEY=VALUE`, the damping kept when a stiffness changes, so the restitution changes too); "
+              "p95 and worst case of each peak and their change against the shipped values. The fork "
+              "is not modelled as a spring: the sleeve alone (0.35 kg, a fork compliant enough to decouple "
+              "fork, rod and piston at the impact) against the rigid lumped 0.8 kg brackets it (the mass "
+              "changes the whole sleeve motion, the ring-contact bump included, not the impact alone). Command: "
+              f"`.venv/bin/python {res['command'].strip()}` ({res['wall_time_s']:.0f} s; each variant's "
+              "`dct-sim study engagement` command line is in docs/engagement_study/contact_ranges.json).\n\n")
+    out.write(cr.markdown(res) + "\n\n(A smaller grid than the default study's, so its baseline differs "
+              "from the table above within the sampling; compare each variant with this baseline.)\n\n")
+    ranges = []
+    for q in es.QUANTITIES:
+        vals = [v[q]["p95"] for v in res["variants"]]
+        lo, hi = min(vals), max(vals)
+        top = max(res["variants"][1:], key=lambda v: abs(v[q]["p95"] - base[q]["p95"]))
+        ranges.append(f"{es.LABELS[q]}: p95 {lo:.0f} .. {hi:.0f} (shipped {base[q]['p95']:.0f}; "
+                      f"driven most by {top['name']})")
+    out.write("As ranges (p95 over the variants): " + "; ".join(ranges) + ". None of these is a figure "
+              "the paper gives: the ring-contact bump, the gear-chamfer bump and the indexing torque are "
+              "predictions of the contact model alone, and the engagement torque is set beside the "
+              "paper's 'over 300 Nm', which the paper itself calls numerical and step dependent.\n\n")
 
 
 def coupling_section(cfg, out):
@@ -533,6 +683,8 @@ def write_document(cfg, args):
     crank_phase_section(cfg, out)
     fitted_section(cfg, out)
     convergence_section(cfg, out, m)
+    engagement_study_section(out)
+    contact_ranges_section(out)
     coupling_section(cfg, out)
     checks_out = io.StringIO()
     checks = checks_section(m, checks_out)
