@@ -33,6 +33,7 @@ from __future__ import annotations
 import math
 import os
 import signal
+import struct
 import sys
 import threading
 import time
@@ -310,7 +311,7 @@ def clock_cdr(stamp_ns: int) -> bytes:
     return b"\x00\x01\x00\x00" + _CLOCK_STRUCT.pack(sec, nsec)
 
 
-_CLOCK_STRUCT = __import__("struct").Struct("<iI")
+_CLOCK_STRUCT = struct.Struct("<iI")
 
 
 def ros_tcu_parameters(node) -> tuple[str, float]:

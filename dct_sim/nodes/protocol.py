@@ -46,6 +46,7 @@ START tick). Every participant computes step k as soon as it holds every input s
 """
 from __future__ import annotations
 
+import re
 from typing import NamedTuple
 
 PLANT_STATE = "/dct/plant/state"
@@ -129,7 +130,7 @@ def publisher_name(node, topic: str, prefix: bytes) -> str | None:
 # step ``gate_every`` on: a sim-time timer created at t = 0 first fires one period later) the
 # actuator waits for the named node's command stamped with that time, then holds it.
 
-_NODE_NAME = __import__("re").compile(r"^(/[A-Za-z_][A-Za-z0-9_]*)+$")
+_NODE_NAME = re.compile(r"^(/[A-Za-z_][A-Za-z0-9_]*)+$")
 
 
 def node_path(name: str) -> str | None:
