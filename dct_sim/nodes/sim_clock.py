@@ -32,8 +32,9 @@ reading /dct/plant/state and /clock (else it fails naming what is missing), publ
 t = 0 (the TCU's timer then first fires one period later) and waits 0.3 s more. During the run
 the plant publishes /clock after the PlantState of every TCU period (``dct_sim.nodes.plant``;
 sim_clock publishes none of its own then: an older time would make the TCU's sim-time timer
-jump back); the actuator waits at every ``tcu_period_s`` for the node's command. A run that stalls there fails naming the TCU; instead of a RESEND
-sim_clock then re-publishes /clock (the TCU's /clock reader is best effort, depth 1).
+jump back); the actuator waits at every ``tcu_period_s`` for the node's command. A run that
+stalls there fails naming the TCU; instead of a RESEND sim_clock then re-publishes /clock (the
+TCU's /clock reader is best effort, depth 1).
 """
 from __future__ import annotations
 
@@ -326,7 +327,8 @@ class SimClock(_node_base()):  # type: ignore[misc]
 
     def publish_clock(self, ros_tcu: bool = False) -> None:
         """/clock = the plant's last step. With a ROS-style TCU the plant publishes /clock
-        itself (module doc): only ``ros_tcu`` (a stalled gate: the same time again)."""
+        itself (module doc): only ``ros_tcu`` (t = 0 before START; a stalled period: the same
+        time again)."""
         if self.tcu_node and not ros_tcu:
             return
         ns = int(round(self.plant_step() * self.h * 1e9))
