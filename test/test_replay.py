@@ -116,3 +116,48 @@ def test_replay_user_errors_are_one_line(procs, tmp_path):
         assert rp.wait(20) == 2, rp.describe()
         lines = rp.stderr().strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("dct-sim replay: error:"), rp.describe()
+
+
+def test_replay_clock_at_a_set_rate(procs, tmp_path, ros_observer):
+    """Issue 21 item 3: `--clock-rate 50` gives /clock at 50 Hz of wall time (measured within
+    10 %), sim time never going back and advancing with the playback rate, and the bag's last
+    time at the end; the data messages are all there."""
+    bag = tmp_path / "rec"
+    write_synthetic_bag(bag, SyntheticSpec(duration_s=0.03))   # 300 steps of 0.1 ms
+    last_ns = max(m.log_time_ns for m in BagReader(bag).messages())
+    from rosgraph_msgs.msg import Clock
+    got, subs = subscribe_raw(ros_observer, T.LOCKSTEP_DATA_TOPICS)
+    clocks: list[tuple[float, int]] = []
+    subs.append(ros_observer.node.create_subscription(
+        Clock, T.CLOCK, lambda c: clocks.append((time.monotonic(),
+                                                 c.clock.sec * 10**9 + c.clock.nanosec)),
+        T.qos_for(T.CLOCK)))
+    try:
+        rp = run_replay(procs, bag, "--rate", "0.01", "--clock-rate", "50")   # 30 ms -> 3 s
+        ros_observer.spin_until(lambda: not rp.running(), 60)
+        ros_observer.spin_until(lambda: clocks and clocks[-1][1] == last_ns, 3)
+        assert rp.wait(10) == 0, rp.describe()
+    finally:
+        for s in subs:
+            ros_observer.node.destroy_subscription(s)
+    values = [ns for _, ns in clocks]
+    assert values == sorted(values) and values[-1] == last_ns, values[-5:]
+    assert all(len(v) > 0 for v in got.values())
+    steady = [t for t, ns in clocks[1:-1]]                   # the grid, without the last one
+    rate_hz = (len(steady) - 1) / (steady[-1] - steady[0])
+    span_s = (values[-2] - values[0]) * 1e-9
+    print(f"/clock: {len(clocks)} messages, {rate_hz:.1f} Hz of wall time, "
+          f"{span_s * 1e3:.1f} ms of recorded time")
+    assert abs(rate_hz - 50.0) < 5.0, rate_hz
+    assert 0.02 < span_s <= 0.03 + 1e-9, span_s         # it follows the recorded time
+    assert no_traceback([rp.stderr()])
+
+
+def test_replay_clock_rate_refuses_bad_values(procs, tmp_path):
+    bag = tmp_path / "rec"
+    write_synthetic_bag(bag, SyntheticSpec(duration_s=0.01))
+    for args in (["--clock-rate", "-1"], ["--clock-rate", "50", "--rate", "0"]):
+        rp = procs.start([DCT_SIM, "replay", str(bag), *args], name="replay")
+        assert rp.wait(30) == 2, rp.describe()
+        lines = [x for x in rp.stderr().splitlines() if x.strip()]
+        assert len(lines) == 1 and "clock rate" in lines[0], lines

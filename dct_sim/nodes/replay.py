@@ -1,7 +1,7 @@
 """Replay a rosbag2 MCAP bag: the `replay` node and `dct-sim replay BAG`.
 
-    dct-sim replay bags/run1 [--rate R] [--loop] [--topics T ...]
-    ros2 run dct_sim replay --ros-args -p bag_path:=bags/run1 -p rate:=0.1 [-p config_file:=F]
+    dct-sim replay bags/run1 [--rate R] [--clock-rate HZ] [--loop] [--topics T ...]
+    ros2 run dct_sim replay --ros-args -p bag_path:=bags/run1 -p rate:=0.1 [-p clock_rate_hz:=50.0]
 
 Every recorded message is published serialized (no decode/re-encode) on its original topic with
 its original type and the QoS it was recorded with (``offered_qos_profiles``; the project's
@@ -10,6 +10,11 @@ for bags from our recorder; the receive times for other rosbag2 bags): whenever 
 advances, before the messages of that time, so a node with ``use_sim_time`` sees each message
 at its recorded time. A ``/clock`` topic in the bag is then not replayed (it would repeat);
 with ``--no-clock`` (``publish_clock:=false``) the recorded one is replayed as it is.
+``--clock-rate HZ`` (``clock_rate_hz``; needs a rate > 0) publishes /clock instead at HZ of wall
+time, each one the recorded time of that instant (start + elapsed wall x rate, never going
+back), and the last recorded time at the end: a ``use_sim_time`` node's timers then fire
+smoothly, at most 1/HZ of wall time late, whatever the bag's message times
+(``benchmarks/replay_clock.py`` measures the cost).
 
 Pacing: message i is published at wall time start + (log_i - log_0) / rate. ``--rate 0`` means
 as fast as possible; subscribers with keep_last 100 queues may then drop messages. Bags from
@@ -47,13 +52,19 @@ def _profile(rec) -> object:
 class Replayer:
     def __init__(self, node, bag_path: str, rate: float = 1.0, loop: bool = False,
                  topics: list[str] | None = None, publish_clock: bool = True,
-                 allow_partial: bool = False):
+                 allow_partial: bool = False, clock_rate_hz: float = 0.0):
         from dct_sim.bags.reader import BagReadError
         from dct_sim.bags.verify import open_bag
         self.node = node
         self.log = node.get_logger()
         if rate < 0:
             raise ReplayError("rate must be >= 0 (0 = as fast as possible)")
+        if not (clock_rate_hz >= 0 and clock_rate_hz <= 10_000):
+            raise ReplayError(f"clock rate {clock_rate_hz:g} Hz: expected 0 (at every recorded "
+                              "time) up to 10000 Hz")
+        if clock_rate_hz > 0 and (rate == 0 or not publish_clock):
+            raise ReplayError("a clock rate needs a playback rate > 0 and /clock published")
+        self.clock_rate_hz = clock_rate_hz
         try:
             # verified before anything is published (a damaged bag: one line, unless
             # allow_partial: then only its verified part, with a warning)
@@ -95,6 +106,7 @@ class Replayer:
             self.clock_pub = node.create_publisher(Clock, T.CLOCK, T.qos_for(T.CLOCK))
         self.published = {t: 0 for t in self.pubs}
         self.clock_published = 0
+        self._clock_ns = -1
         self.bag_path = bag_path
         meta = self.reader.metadata or _metadata(bag_path)
         self.planned = sum(t.message_count for t in meta.topics if t.name in self.pubs) \
@@ -112,6 +124,9 @@ class Replayer:
         return False
 
     def _clock(self, ns: int) -> None:
+        if ns < self._clock_ns:
+            return                            # sim time never goes back
+        self._clock_ns = ns
         msg = self._clock_cls()
         msg.clock.sec, msg.clock.nanosec = divmod(ns, 1_000_000_000)
         self.clock_pub.publish(msg)
@@ -124,6 +139,9 @@ class Replayer:
         first = None
         last_clock = None
         report_at = start_wall + PROGRESS_PERIOD_S
+        self._clock_ns = -1                   # a new pass (loop) starts its time again
+        period = 1.0 / self.clock_rate_hz if self.clock_rate_hz > 0 else None
+        next_tick = start_wall
         for m in self.reader.messages(list(self.pubs)):
             if stop():
                 return False
@@ -135,21 +153,38 @@ class Replayer:
             if self.rate > 0:
                 due = start_wall + (m.log_time_ns - first) * 1e-9 / self.rate
                 while True:
-                    wait = due - time.monotonic()
+                    now = time.monotonic()
+                    if period is not None and now >= next_tick:
+                        next_tick = self._tick(next_tick, period, now, start_wall, first,
+                                               m.log_time_ns)
+                    wait = due - now
                     if wait <= 0 or stop():
                         break
-                    time.sleep(min(wait, 0.05))
+                    time.sleep(min(wait, 0.05, next_tick - now if period else 0.05))
                 if stop():
                     return False
-            if self.clock_pub is not None and (last_clock is None or m.log_time_ns > last_clock):
+            if period is None and self.clock_pub is not None and \
+                    (last_clock is None or m.log_time_ns > last_clock):
                 self._clock(m.log_time_ns)
                 last_clock = m.log_time_ns
             self.pubs[m.topic].publish(m.data)
             self.published[m.topic] += 1
+            last_clock = m.log_time_ns
+        if period is not None and last_clock is not None:
+            self._clock(last_clock)           # the bag's last time, reached
         if self.reader.truncated:
             self.log.warning(f"bag was cut short ({self.reader.truncation_reason}); "
                              "replayed every complete chunk")
         return True
+
+    def _tick(self, next_tick: float, period: float, now: float, start_wall: float,
+              first_ns: int, due_ns: int) -> float:
+        """One /clock of the wall grid: the recorded time of this instant (not past the next
+        message's); the next grid instant (after a stall: from now, no burst)."""
+        ns = first_ns + int(round((now - start_wall) * self.rate * 1e9))
+        self._clock(min(ns, due_ns))
+        next_tick += period
+        return next_tick if next_tick > now else now + period
 
     def _log_progress(self, played_s: float) -> None:
         done = sum(self.published.values())
@@ -163,7 +198,8 @@ class Replayer:
         self.log.info(f"replay of {self.bag_path} started: {what} on {len(self.pubs)} topics, "
                       f"rate {self.rate:g}" + (" (as fast as possible)" if self.rate == 0 else "")
                       + (", looping" if self.loop else "")
-                      + (", /clock from the stamps" if self.clock_pub is not None else ""))
+                      + ((f", /clock at {self.clock_rate_hz:g} Hz" if self.clock_rate_hz else
+                          ", /clock from the stamps") if self.clock_pub is not None else ""))
         t0 = time.monotonic()
         passes = 0
         while not stop():
@@ -209,7 +245,8 @@ def _install_signals(stop: dict):
 
 def replay(bag: str, rate: float = 1.0, loop: bool = False, topics: list[str] | None = None,
            publish_clock: bool = True, wait_subscribers_s: float = 0.0, args=None,
-           node_name: str = "replay", allow_partial: bool = False) -> dict:
+           node_name: str = "replay", allow_partial: bool = False,
+           clock_rate_hz: float = 0.0) -> dict:
     """Run a replay in this process (initialises and shuts down rclpy). Returns counts."""
     import rclpy
     from rclpy.signals import SignalHandlerOptions
@@ -219,7 +256,7 @@ def replay(bag: str, rate: float = 1.0, loop: bool = False, topics: list[str] | 
     node = None
     try:
         node = rclpy.create_node(node_name)
-        rp = Replayer(node, bag, rate, loop, topics, publish_clock, allow_partial)
+        rp = Replayer(node, bag, rate, loop, topics, publish_clock, allow_partial, clock_rate_hz)
         is_stopped = lambda: stop["sig"] is not None  # noqa: E731
         if wait_subscribers_s > 0 and not rp.wait_for_subscribers(wait_subscribers_s, is_stopped):
             node.get_logger().warning("not every topic has a subscriber; replaying anyway")
@@ -240,6 +277,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="replay only these topics")
     parser.add_argument("--no-clock", action="store_true",
                         help="do not publish /clock from the stamps (replay a recorded /clock)")
+    parser.add_argument("--clock-rate", type=float, default=0.0, metavar="HZ",
+                        help="publish /clock at HZ of wall time (the recorded time of each "
+                             "instant) instead of at every recorded time (default 0: at every "
+                             "recorded time); needs --rate > 0")
     parser.add_argument("--wait-subscribers", type=float, default=0.0, metavar="S",
                         help="wait up to S seconds for a subscriber on every topic first")
     from dct_sim.bags.verify import add_allow_partial_argument
@@ -251,7 +292,7 @@ def run(args) -> int:
     try:
         res = replay(args.bag, rate=args.rate, loop=args.loop, topics=args.topics,
                      publish_clock=not args.no_clock, wait_subscribers_s=args.wait_subscribers,
-                     allow_partial=args.allow_partial)
+                     allow_partial=args.allow_partial, clock_rate_hz=args.clock_rate)
     except ReplayError as err:
         raise UserError(str(err)) from None
     total = sum(res["published"].values())
@@ -290,7 +331,8 @@ def main(argv: list[str] | None = None) -> int:
         try:
             rp = Replayer(node, bag, float(p("rate", 1.0).value), bool(p("loop", False).value),
                           topics or None, bool(p("publish_clock", True).value),
-                          bool(p("allow_partial", False).value))
+                          bool(p("allow_partial", False).value),
+                          float(p("clock_rate_hz", 0.0).value))
             if config_file:
                 rp.check_config(config_file)
         except (ReplayError, ValueError) as err:   # ValueError: a bad config_file (ConfigError)
