@@ -67,8 +67,8 @@ def one_run(env: dict, extra: list[str], tcu_pid: int | None, period: float = 0.
                   f"{(proc.stderr.strip().splitlines() or [''])[-1][:300]}", flush=True)
             return None
         s = json.loads(summary.read_text())
-        skew = gate_skews(Path(tmp) / "bag", s["macro_step_s"], period) if period else []
-        steps = round(s["sim_time_s"] / s["macro_step_s"]) + 1
+        skew = gate_skews(Path(tmp) / "bag", s["exchange_step_s"], period) if period else []
+        steps = round(s["sim_time_s"] / s["exchange_step_s"]) + 1
         return {"steps": steps, "lockstep_s": s["wall_time_s"],
                 "rate": steps / s["wall_time_s"], "command_s": total,
                 "cpu_s": children_cpu() - cpu0,

@@ -56,7 +56,7 @@ def run_command(dct_sim: str, engine: str, step: list[str], env=None) -> tuple[f
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--engine", choices=("mean", "harmonic"), default="mean")
-    ap.add_argument("--exchange-step", "--macro-step", dest="step", type=float, default=None)
+    ap.add_argument("--exchange-step", dest="step", type=float, default=None)
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--node-start", choices=("exec", "fork"), default=None,
                     help="passed to dct-sim run (default: its own default, exec)")

@@ -70,18 +70,19 @@ EVENT_KEYS = ("solenoid_on_s", "sleeve_move_start_s", "ring_contact_s", "sync_co
 @dataclasses.dataclass(frozen=True)
 class Result:
     engine: str
-    macro_step_s: float            # the exchange step (name kept for the callers)
+    exchange_step_s: float            # the exchange step
     wall_time_s: float
     series: np.ndarray
     events: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, EVENT_DTYPE))
     coupling: str = "tables"
 
     @property
-    def exchange_step_s(self) -> float:
-        return self.macro_step_s
+    def macro_step_s(self) -> float:
+        """Deprecated name of :attr:`exchange_step_s` (one more release)."""
+        return self.exchange_step_s
 
     def summary(self) -> dict:
-        return summarise(self.series, self.engine, self.macro_step_s, self.wall_time_s)
+        return summarise(self.series, self.engine, self.exchange_step_s, self.wall_time_s)
 
 
 def event_row(times, kinds, phase_at_start: int) -> tuple:
@@ -114,15 +115,15 @@ def open_vector(values: np.ndarray, locked: bool) -> np.ndarray:
 class RunClock:
     """When does the run end: at end_time_s, or end_after_lockup_s after lockup."""
 
-    def __init__(self, config: SimConfig, macro_step_s: float):
+    def __init__(self, config: SimConfig, exchange_step_s: float):
         sc = config.scenario
-        self._set(macro_step_s, sc.end_time_s, sc.end_after_lockup_s)
+        self._set(exchange_step_s, sc.end_time_s, sc.end_after_lockup_s)
 
     @classmethod
-    def from_times(cls, macro_step_s: float, end_time_s: float, end_after_lockup_s: float):
+    def from_times(cls, exchange_step_s: float, end_time_s: float, end_after_lockup_s: float):
         """The same clock from the values a START tick carries (the plant node)."""
         clock = cls.__new__(cls)
-        clock._set(macro_step_s, end_time_s, end_after_lockup_s)
+        clock._set(exchange_step_s, end_time_s, end_after_lockup_s)
         return clock
 
     def _set(self, h: float, end_time_s: float, end_after_lockup_s: float) -> None:
@@ -139,11 +140,11 @@ class RunClock:
         return k >= self.n_max
 
 
-def simulate(config: SimConfig, engine_model: str | None = None, macro_step_s: float | None = None,
+def simulate(config: SimConfig, engine_model: str | None = None, exchange_step_s: float | None = None,
              progress: Callable[[float, float, int, str], None] | None = None,
-             coupling: str = "tables") -> Result:
+             coupling: str = "tables", *, macro_step_s: float | None = None) -> Result:
     """Run the scenario in one process; ``progress(sim_t, fraction, steps_per_s, phase)``.
-    ``macro_step_s``: the exchange step (default ``scenario.exchange_step_s``).
+    ``exchange_step_s``: the exchange step (default ``scenario.exchange_step_s``).
 
     ``coupling``: ``"tables"`` (the default, the multi-rate exchange): the engine's torque over
     crank angle and the actuator's predicted force over the step, with the force/velocity
@@ -151,13 +152,18 @@ def simulate(config: SimConfig, engine_model: str | None = None, macro_step_s: f
     with the sensitivity (the scheme before the multi-rate exchange); ``"zoh"``: torque and
     force held (plain zero-order hold, the baseline).
     """
+    if macro_step_s is not None:            # the exchange step's deprecated keyword
+        import warnings
+        warnings.warn("simulate(macro_step_s=...) is deprecated: use exchange_step_s",
+                      DeprecationWarning, stacklevel=2)
+        exchange_step_s = exchange_step_s or macro_step_s
     if coupling not in COUPLINGS:
         raise ValueError(f"coupling {coupling!r}: expected one of {', '.join(COUPLINGS)}")
     use_gradient = coupling != "zoh"
     use_tables = coupling == "tables"
     sc = config.scenario
     engine_model = engine_model or sc.engine_model
-    h = macro_step_s or sc.exchange_step_s
+    h = exchange_step_s or sc.exchange_step_s
     config = plant_config(config, h)
     h_table = h if use_tables else 0.0       # the subsystems make tables for this horizon
     plant, actuator = Plant(config), Actuator(config.hydraulics)
@@ -300,7 +306,7 @@ def stick_slip_episodes(series: np.ndarray) -> int:
     return int(np.count_nonzero(stuck[:-1] & ~stuck[1:] & at_ring[1:]))
 
 
-def summarise(series: np.ndarray, engine: str, macro_step_s: float, wall_time_s: float) -> dict:
+def summarise(series: np.ndarray, engine: str, exchange_step_s: float, wall_time_s: float) -> dict:
     """Events, stick-slip and the physical peaks of the engagement, from the series alone (so
     that ``dct-sim run``'s summary from its bag equals the monolith's).
 
@@ -362,7 +368,8 @@ def summarise(series: np.ndarray, engine: str, macro_step_s: float, wall_time_s:
         "engine": engine,
         "sim_time_s": float(series["time_s"][-1]),
         "wall_time_s": wall_time_s,
-        "macro_step_s": macro_step_s,
+        "exchange_step_s": exchange_step_s,
+        "macro_step_s": exchange_step_s,      # its deprecated name, for one more release
         "events": events(series),
         "stick_slip_episodes": stick_slip_episodes(series),
         **peaks,

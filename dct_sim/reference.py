@@ -17,8 +17,9 @@ def add_arguments(parser) -> None:
                         help="engine model (default: the scenario's engine_model)")
     parser.add_argument("--config", default=None, metavar="FILE",
                         help="scenario file (default: config/scenario_paper.yaml)")
-    parser.add_argument("--macro-step", type=float, default=None, metavar="S",
-                        help="exchange (coupling) step in s (default: the scenario's exchange_step_s)")
+    from dct_sim.options import add_exchange_step_argument
+    add_exchange_step_argument(parser, "exchange (coupling) step in s (default: the scenario's "
+                                       "exchange_step_s)")
     parser.add_argument("--out", required=True, metavar="DIR", help="output directory")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
 
@@ -41,7 +42,7 @@ def run_context(config, summary: dict) -> dict:
         return {"landing_offset_rad": None, "study": None}
     from dct_sim.study.engagement import covering_study
     return {"landing_offset_rad": config.synchroniser.chamfer.hub_initial_offset_rad,
-            "study": covering_study(config, summary["engine"], summary["macro_step_s"])}
+            "study": covering_study(config, summary["engine"], summary["exchange_step_s"])}
 
 
 def engagement_lines(summary: dict, context: dict | None = None) -> list[str]:
@@ -75,7 +76,7 @@ def format_summary(summary: dict, context: dict | None = None) -> str:
     """The summary as text; ``context`` (:func:`run_context`) names the run's landing offset
     and the study that covers it."""
     lines = [f"engine {summary['engine']}, {summary['sim_time_s'] * 1e3:.1f} ms simulated in "
-             f"{summary['wall_time_s']:.2f} s wall (exchange step {summary['macro_step_s']:g} s)"]
+             f"{summary['wall_time_s']:.2f} s wall (exchange step {summary['exchange_step_s']:g} s)"]
     for key, value in summary["events"].items():
         shown = "never" if value is None else f"{value * 1e3:8.2f} ms"
         lines.append(f"  {key:22s} {shown}")
@@ -108,12 +109,12 @@ def run(args) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out}: exists and is not a directory")
-    if args.macro_step is not None and not (0 < args.macro_step <= 1e-2):
-        raise UserError(f"--macro-step {args.macro_step}: expected a step in (0, 0.01] s")
+    if args.exchange_step is not None and not (0 < args.exchange_step <= 1e-2):
+        raise UserError(f"--exchange-step {args.exchange_step}: expected a step in (0, 0.01] s")
     from dct_sim.config import step_count_problem
-    h = args.macro_step if args.macro_step is not None else config.scenario.macro_step_s
+    h = args.exchange_step if args.exchange_step is not None else config.scenario.exchange_step_s
     if step_count_problem(config.scenario.end_time_s, h):
-        raise UserError(f"--macro-step {h}: expected "
+        raise UserError(f"--exchange-step {h}: expected "
                         f"{step_count_problem(config.scenario.end_time_s, h)}")
     from dct_sim.safe_io import InputFileError, check_output_file
     try:                                # writable before the run, not after it
@@ -125,7 +126,7 @@ def run(args) -> int:
         # non-finite values are detected and reported (FloatingPointError below): numpy's
         # overflow warnings on the way there would only add lines
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            result = simulate(config, args.engine, args.macro_step,
+            result = simulate(config, args.engine, args.exchange_step,
                               progress=None if args.quiet else print_progress)
     except FloatingPointError as err:
         raise UserError(f"numerical failure: {err}", code=3) from None

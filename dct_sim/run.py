@@ -72,10 +72,9 @@ def add_arguments(parser) -> None:
                              "under SCHED_FIFO at this priority and the recorder 10 below it "
                              "(default 50; needs root or CAP_SYS_NICE); with --realtime it keeps "
                              "the periods on time")
-    parser.add_argument("--exchange-step", "--macro-step", dest="macro_step", type=float,
-                        default=None, metavar="S",
-                        help="exchange (coupling) step between the nodes in s (default: the "
-                             "scenario's)")
+    from dct_sim.options import add_exchange_step_argument
+    add_exchange_step_argument(parser, "exchange (coupling) step between the nodes in s "
+                                       "(default: the scenario's)")
     parser.add_argument("--tcu", choices=("ours", "free", "external"), default="ours",
                         help="ours: our tcu node in the lockstep (default); free: our tcu "
                              "free-running at --tcu-rate on the wall clock; external: start no TCU "
@@ -570,7 +569,7 @@ def run(args) -> int:
     config = load_config(config_path)               # refuse a bad config before anything runs
     sc = config.scenario
     engine = args.engine or sc.engine_model
-    h = args.macro_step if args.macro_step is not None else sc.exchange_step_s
+    h = args.exchange_step if args.exchange_step is not None else sc.exchange_step_s
     if not (0 < h <= 1e-2):
         raise UserError(f"--exchange-step {h}: expected a step in (0, 0.01] s")
     if h > sc.end_time_s:
@@ -1067,7 +1066,7 @@ def _report(args, nodes, codes, status, out, engine, h, wall, summary_path, log_
         return 3 if numerical else 1
     from dct_sim.bags.summary import SummaryError, bag_summary   # as `dct-sim summary BAG`
     try:
-        summary = bag_summary(out, macro_step_s=h, engine=engine, wall_time_s=wall,
+        summary = bag_summary(out, exchange_step_s=h, engine=engine, wall_time_s=wall,
                               run_id=status.run_id if status is not None else None).summary
     except SummaryError as err:
         raise UserError(f"cannot read the recorded bag: {err}", code=1) from None

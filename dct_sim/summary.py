@@ -22,16 +22,17 @@ def add_arguments(parser) -> None:
                         help="print the summary as JSON (the schema of dct-sim run --summary-json)")
     parser.add_argument("--run-id", type=int, default=None, metavar="ID",
                         help="which run of the bag (default: the last one that has step 0)")
-    parser.add_argument("--macro-step", type=float, default=None, metavar="S",
-                        help="coupling step in s (default: recovered from the header stamps)")
+    from dct_sim.options import add_exchange_step_argument
+    add_exchange_step_argument(parser, "exchange (coupling) step in s (default: recovered from "
+                                       "the header stamps)")
 
 
 def run(args) -> int:
     from dct_sim.bags.summary import SummaryError, bag_summary, format_text
-    if args.macro_step is not None and not (0 < args.macro_step <= 1e-2):
-        raise UserError(f"--macro-step {args.macro_step}: expected a step in (0, 0.01] s")
+    if args.exchange_step is not None and not (0 < args.exchange_step <= 1e-2):
+        raise UserError(f"--exchange-step {args.exchange_step}: expected a step in (0, 0.01] s")
     try:
-        result = bag_summary(args.bag, macro_step_s=args.macro_step, run_id=args.run_id)
+        result = bag_summary(args.bag, exchange_step_s=args.exchange_step, run_id=args.run_id)
     except SummaryError as err:
         raise UserError(str(err), code=1) from None
     if not result.complete:

@@ -33,8 +33,9 @@ def add_arguments(parser) -> None:
                         help="scenario file (default: the study file's, else config/scenario_paper.yaml)")
     parser.add_argument("--engine", choices=("mean", "harmonic"), default=None,
                         help="engine model (default: the scenario's engine_model)")
-    parser.add_argument("--macro-step", type=float, default=None, metavar="S",
-                        help="coupling step in s (default: the scenario's macro_step_s)")
+    from dct_sim.options import add_exchange_step_argument
+    add_exchange_step_argument(parser, "exchange (coupling) step in s (default: the scenario's "
+                                       "exchange_step_s)")
     parser.add_argument("--out", required=True, metavar="DIR",
                         help="output directory (created; a rerun of the same study resumes it)")
     parser.add_argument("--workers", type=int, default=None, metavar="N",
@@ -53,7 +54,7 @@ def run(args) -> int:
     from dct_sim.study import execute, output
     from dct_sim.study.definition import StudyError, make_study, points
     try:
-        study = make_study(args.param, args.study, args.config, args.engine, args.macro_step,
+        study = make_study(args.param, args.study, args.config, args.engine, args.exchange_step,
                            args.seed, args.samples)
         if args.workers is not None and args.workers < 1:
             raise StudyError(f"--workers {args.workers}: expected at least 1")
@@ -79,11 +80,11 @@ def run(args) -> int:
     lost, failed = 0, 0
     if todo:
         if args.scheduler:
-            results = execute.run_dask(todo, study.config_path, study.engine, study.macro_step_s,
+            results = execute.run_dask(todo, study.config_path, study.engine, study.exchange_step_s,
                                        client, study.digest())
         else:
             results = execute.run_local(todo, study.config_path, study.engine,
-                                        study.macro_step_s,
+                                        study.exchange_step_s,
                                         args.workers or execute.default_workers())
         log = output.RowLog(out)
         bar = _bar(len(todo), args.quiet)

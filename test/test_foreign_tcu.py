@@ -108,7 +108,7 @@ def test_foreign_tcu_in_lockstep_completes_a_shift(procs, foreign_tcu_file, tmp_
     rec = start_recorder(procs, bag)
     tcu = procs.start([sys.executable, str(foreign_tcu_file), "lockstep"], name="foreign_tcu")
     code, out, err = run_clock(procs, participants_param(OURS + ("tcu", "recorder")),
-                               "scenario.macro_step_s:=0.001")
+                               "scenario.exchange_step_s:=0.001")
     assert code == 0, out + err + tcu.describe()
     assert re.search(r"s after lockup \(lockup at 0\.1\d+ s\)", out), out
     assert rec.wait(20) == 0, rec.describe()
@@ -118,7 +118,7 @@ def test_foreign_tcu_in_lockstep_completes_a_shift(procs, foreign_tcu_file, tmp_
     from dct_sim.config import load_config
     from dct_sim.cosim import simulate
     series = series_from_bag(bag)
-    mono = simulate(load_config(), macro_step_s=0.001).series
+    mono = simulate(load_config(), exchange_step_s=0.001).series
     # up to the release (lockup + 20 ms, where the two laws' time arithmetic may differ by one
     # step: ours compares floats k*h, this one integer nanoseconds)
     n = int(np.flatnonzero(mono["locked"])[0]) + 19
@@ -135,7 +135,7 @@ def test_foreign_tcu_outside_the_lockstep(procs, foreign_tcu_file):
         start_node(procs, name)
     tcu = procs.start([sys.executable, str(foreign_tcu_file), "free"], name="foreign_tcu")
     code, out, err = run_clock(procs, participants_param(OURS + ("tcu",)),
-                               "scenario.macro_step_s:=0.001")
+                               "scenario.exchange_step_s:=0.001")
     assert code == 0, out + err + tcu.describe()
     assert re.search(r"s after lockup \(lockup at 0\.\d+ s\)", out), out
     tcu.stop()

@@ -57,13 +57,13 @@ def test_distributed_equals_monolithic_bit_for_bit(nodes, module_procs, tmp_path
     (series, info), out = recorded_run(module_procs, tmp_path, "dist_default")
     assert_alive(nodes)
     mono = simulate(load_config()).series
-    assert info["macro_step_s"] == load_config().scenario.exchange_step_s
+    assert info["exchange_step_s"] == load_config().scenario.exchange_step_s
     assert len(series) == len(mono), out
     differ = [n for n in mono.dtype.names
               if not np.array_equal(series[n], mono[n], equal_nan=series[n].dtype.kind == "f")]
     assert not differ, f"fields differing from the monolithic run: {differ}"
-    s_d = summarise(series, "mean", info["macro_step_s"], 0.0)
-    s_m = summarise(mono, "mean", info["macro_step_s"], 0.0)
+    s_d = summarise(series, "mean", info["exchange_step_s"], 0.0)
+    s_m = summarise(mono, "mean", info["exchange_step_s"], 0.0)
     assert s_d["events"] == s_m["events"] and s_d["events"]["lockup_s"] is not None
     assert s_d == s_m
 
@@ -73,7 +73,7 @@ def test_two_runs_identical_and_nodes_serve_the_next_run(nodes, module_procs, tm
     (b, _), _ = recorded_run(module_procs, tmp_path, "run_b", *SHORT)
     assert_alive(nodes)
     assert a.tobytes() == b.tobytes()
-    mono = simulate(load_config().replace_scenario(end_after_lockup_s=0.005), macro_step_s=H).series
+    mono = simulate(load_config().replace_scenario(end_after_lockup_s=0.005), exchange_step_s=H).series
     assert a.tobytes() == mono.tobytes()
 
 
@@ -81,7 +81,7 @@ def test_repeated_final_tick_when_lockup_ends_the_run(nodes, module_procs, tmp_p
     # end_after_lockup_s = 0: the lockup step itself is the last one, known only after it
     (s, _), out = recorded_run(module_procs, tmp_path, "run_lockup_end", *SHORT,
                                "scenario.end_after_lockup_s:=0.0")
-    mono = simulate(load_config().replace_scenario(end_after_lockup_s=0.0), macro_step_s=H).series
+    mono = simulate(load_config().replace_scenario(end_after_lockup_s=0.0), exchange_step_s=H).series
     assert s.tobytes() == mono.tobytes()
     assert "0 s after lockup" in out
 
@@ -103,7 +103,7 @@ def test_realtime_short_run_reports_late_periods(nodes, module_procs):
     m = RATE.search(out)
     assert m and m.group(4) is not None, out
     steps, wall, late = int(m.group(1)), float(m.group(2)), int(m.group(4))
-    n = len(simulate(load_config(), macro_step_s=0.001).series)   # lockup ends it
+    n = len(simulate(load_config(), exchange_step_s=0.001).series)   # lockup ends it
     assert steps == n
     assert wall >= (n - 1) * 0.001                    # paced at wall time, never ahead of it
     assert 0 <= late <= steps

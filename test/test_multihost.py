@@ -247,7 +247,7 @@ def equal_to_reference(series, info):
     differ = [n for n in ref.series.dtype.names if not np.array_equal(
         series[n], ref.series[n], equal_nan=series[n].dtype.kind == "f")]
     assert not differ, f"fields differing from the monolithic run: {differ}"
-    got = summarise(series, info["engine"], info["macro_step_s"], 0.0)
+    got = summarise(series, info["engine"], info["exchange_step_s"], 0.0)
     assert got == dict(ref.summary(), wall_time_s=0.0)
     assert got["events"]["lockup_s"] is not None
     return ref

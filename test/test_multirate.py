@@ -313,7 +313,7 @@ def test_bag_series_rebuilds_the_same_summary(tmp_path, cfg, runs):
     r = runs[("harmonic", 1e-3, "tables")]
     write_bag(r, tmp_path / "bag", cfg)
     h = r.exchange_step_s
-    got = series_from_bag(tmp_path / "bag", macro_step_s=h)
+    got = series_from_bag(tmp_path / "bag", exchange_step_s=h)
     a = summarise(got, "harmonic", h, 0.0)
     b = summarise(r.series, "harmonic", h, 0.0)
     assert a == b

@@ -4,7 +4,7 @@ bags/mean land there), in README order (plot and fft read the bags the run lines
 What is taken from the README: every line of its ``sh`` code blocks and every inline code span
 that starts with ``.venv/bin/dct-sim`` or ``ros2 run dct_sim``; ``./setup.sh && CMD`` is CMD.
 
-* ``.venv/bin/dct-sim run ...``: run with ``--macro-step 0.001`` added (the fast variant: 200
+* ``.venv/bin/dct-sim run ...``: run with ``--exchange-step 0.001`` added (the fast variant: 200
   lockstep steps instead of 2,000; every event of the scenario still happens); the quick
   start's bare ``.venv/bin/dct-sim run`` with ``--help`` (the next run line runs the same
   scenario in full);
@@ -74,8 +74,8 @@ def _argv(cmd: str) -> tuple[list[str], str]:
             # the quick start's bare run: the typical session's `run --engine mean ...` runs the
             # same scenario below; this one only shows its options (saves ~8 s of test time)
             return argv + ["--help"], "--help (the same run is done by the next run line)"
-        if words[1] == "run" and "--macro-step" not in words:
-            return argv + ["--macro-step", "0.001"], "fast variant (--macro-step 0.001)"
+        if words[1] == "run" and "--exchange-step" not in words:
+            return argv + ["--exchange-step", "0.001"], "fast variant (--exchange-step 0.001)"
         return argv, "as written"
     if words[0] == ".venv/lib/dct_sim/dct-sim":
         return [str(node_executable("dct-sim")), *words[1:]], "as written"

@@ -232,7 +232,7 @@ def test_a_killed_master_leaves_hand_started_nodes_ready_for_a_new_one(procs, tm
     from dct_sim.config import load_config
     from dct_sim.cosim import simulate
     ref = simulate(load_config())
-    series = series_from_bag(second, macro_step_s=ref.macro_step_s)
+    series = series_from_bag(second, exchange_step_s=ref.exchange_step_s)
     assert len(series) == len(ref.series)
     for name in ref.series.dtype.names:
         assert np.array_equal(series[name], ref.series[name], equal_nan=True), name
@@ -453,12 +453,12 @@ def test_bad_messages_from_a_foreign_node_are_rejected_and_change_nothing(procs,
     from dct_sim.bags.series import series_from_bag
     from dct_sim.config import load_config
     from dct_sim.cosim import simulate, summarise
-    ref = simulate(load_config(), macro_step_s=1e-4)
-    series = series_from_bag(bag_path, macro_step_s=ref.macro_step_s)
+    ref = simulate(load_config(), exchange_step_s=1e-4)
+    series = series_from_bag(bag_path, exchange_step_s=ref.exchange_step_s)
     assert len(series) == len(ref.series)
     for name in ref.series.dtype.names:
         assert np.array_equal(series[name], ref.series[name], equal_nan=True), name
-    got = summarise(series, "mean", ref.macro_step_s, 0.0)
+    got = summarise(series, "mean", ref.exchange_step_s, 0.0)
     assert {k: v for k, v in got.items() if k != "wall_time_s"} == \
         {k: v for k, v in ref.summary().items() if k != "wall_time_s"}
 
@@ -511,14 +511,14 @@ def _huge_supply(files):                 # 1e300 Pa: valid, the actuator's gradi
 def test_numerical_failure_stops_the_run_with_the_reference_diagnostic(procs, tmp_path, edit,
                                                                        node):
     scenario = _config_copy(tmp_path, edit)
-    ref = procs.start([DCT_SIM, "reference", "--config", str(scenario), "--macro-step", "0.001",
+    ref = procs.start([DCT_SIM, "reference", "--config", str(scenario), "--exchange-step", "0.001",
                        "--quiet", "--out", str(tmp_path / "ref")], name="dct-sim-reference")
     assert ref.wait(60) == 3, ref.describe()
     ref_lines = [x for x in ref.stderr().splitlines() if x.strip()]
     assert len(ref_lines) == 1 and "numerical failure: non-finite" in ref_lines[0], ref.describe()
     diagnostic = ref_lines[0].split("numerical failure: ", 1)[1]
     out = tmp_path / "bags" / "blowup"
-    run = procs.start([DCT_SIM, "run", "--config", str(scenario), "--macro-step", "0.001",
+    run = procs.start([DCT_SIM, "run", "--config", str(scenario), "--exchange-step", "0.001",
                        "--out", str(out), "--quiet"], name="dct-sim-run")
     assert run.wait(90) == 3, run.describe()
     lines = _failure_lines(run.stderr())
@@ -547,7 +547,7 @@ def test_two_runs_at_once_do_not_see_each_other(procs, tmp_path):
     runs = {}
     for engine in ("mean", "harmonic"):
         runs[engine] = procs.start(
-            [DCT_SIM, "run", "--engine", engine, "--macro-step", "0.001", "--quiet",
+            [DCT_SIM, "run", "--engine", engine, "--exchange-step", "0.001", "--quiet",
              "--out", str(tmp_path / engine), "--summary-json", str(tmp_path / f"{engine}.json")],
             env=env, name=f"dct-sim-run-{engine}")
     for engine, run in runs.items():
@@ -631,11 +631,11 @@ def test_force_replaces_an_existing_bag(procs, tmp_path):
     out.mkdir()
     (out / "metadata.yaml").write_text("an old bag\n")
     (out / "bag_0.mcap").write_bytes(b"old")
-    run = procs.start([DCT_SIM, "run", "--macro-step", "0.001", "--quiet", "--out", str(out)],
+    run = procs.start([DCT_SIM, "run", "--exchange-step", "0.001", "--quiet", "--out", str(out)],
                       name="dct-sim-run")
     assert run.wait(60) == 2 and "--force" in run.stderr(), run.describe()
     assert (out / "bag_0.mcap").read_bytes() == b"old"           # untouched without --force
-    run = procs.start([DCT_SIM, "run", "--macro-step", "0.001", "--quiet", "--out", str(out),
+    run = procs.start([DCT_SIM, "run", "--exchange-step", "0.001", "--quiet", "--out", str(out),
                        "--force"], name="dct-sim-run-force")
     assert run.wait(120) == 0, run.describe()
     bag = read_bag(out)

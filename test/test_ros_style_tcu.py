@@ -106,7 +106,7 @@ def test_ros_style_tcu_is_clock_gated_deterministic_and_alone(procs, tmp_path):
 
     # deterministic: the same events and the same series, step by step, in both runs
     assert got1["events"] == got2["events"]
-    s1, s2 = (series_from_bag(tmp_path / b, macro_step_s=1e-3) for b in ("bag1", "bag2"))
+    s1, s2 = (series_from_bag(tmp_path / b, exchange_step_s=1e-3) for b in ("bag1", "bag2"))
     recorded = [_commands(tmp_path / b) for b in ("bag1", "bag2")]
     # engage_command is read from the recorded commands: DDS discovery between a process that
     # was already running (the TCU) and the new recorder is one-sided for seconds at times,

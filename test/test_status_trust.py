@@ -159,7 +159,7 @@ def test_statuses_from_a_foreign_process_are_ignored_and_named(procs, tmp_path):
     from dct_sim.config import load_config
     from dct_sim.cosim import simulate
     got = json.loads(summary.read_text())
-    ref = simulate(load_config(), macro_step_s=float(STEP)).summary()
+    ref = simulate(load_config(), exchange_step_s=float(STEP)).summary()
     assert got["events"] == json.loads(json.dumps(ref["events"]))
     assert no_traceback([err, run.stdout()])
 

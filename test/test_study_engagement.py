@@ -167,18 +167,18 @@ def test_summary_names_the_landing_crank_phase_and_both_sync_torques(small_study
     assert "see `dct-sim study engagement`" in text and "p95 over landings" in text
     # a study that covers the run: its p95 quoted, read from the study's summary.json
     out, _ = small_study
-    covering = es.covering_study(cfg, "harmonic", summ["macro_step_s"], [out / "summary.json"])
+    covering = es.covering_study(cfg, "harmonic", summ["exchange_step_s"], [out / "summary.json"])
     assert covering is not None
     p95 = covering["engagement_torque_nm"]["p95"]
     text = format_summary(summ, {"landing_offset_rad": 0.0, "study": covering})
     assert f"p95 over landings {p95:.0f} Nm" in text and "4 landings x 3 crank phases" in text
     # ... and none for another engine, exchange step or configuration
-    assert es.covering_study(cfg, "mean", summ["macro_step_s"], [out / "summary.json"]) is None
+    assert es.covering_study(cfg, "mean", summ["exchange_step_s"], [out / "summary.json"]) is None
     assert es.covering_study(cfg, "harmonic", 5e-4, [out / "summary.json"]) is None
     other = cfg.replace_scenario(throttle=0.7)
-    assert es.covering_study(other, "harmonic", summ["macro_step_s"], [out / "summary.json"]) is None
+    assert es.covering_study(other, "harmonic", summ["exchange_step_s"], [out / "summary.json"]) is None
     moved = cfg.replace_scenario(initial_crank_angle_rad=0.3)       # another point of the grid
-    assert es.covering_study(moved, "harmonic", summ["macro_step_s"], [out / "summary.json"])
+    assert es.covering_study(moved, "harmonic", summ["exchange_step_s"], [out / "summary.json"])
     ctx = run_context(cfg, summ)
     assert ctx["landing_offset_rad"] == cfg.synchroniser.chamfer.hub_initial_offset_rad
 
@@ -201,7 +201,7 @@ def test_a_bags_summary_names_its_landing_from_the_recorded_config(tmp_path):
         BagMetadata(topics=[], files=[], custom_data=custom).write(tmp_path / name)
     ctx = recorded_context(tmp_path / "good", summ)
     assert ctx["landing_offset_rad"] == cfg.synchroniser.chamfer.hub_initial_offset_rad
-    assert ctx["study"] == es.covering_study(cfg, "mean", summ["macro_step_s"])
+    assert ctx["study"] == es.covering_study(cfg, "mean", summ["exchange_step_s"])
     if ctx["study"] is not None:        # the shipped study is current (next test)
         text = format_summary(summ, ctx)
         p95 = ctx["study"]["engagement_torque_nm"]["p95"]

@@ -72,11 +72,11 @@ def test_summary_of_a_bag_cut_short(lockstep_run, tmp_path):
     data = mcap.read_bytes()
     with open(mcap, "rb") as fh:
         starts = sorted(c.chunk_start_offset for c in make_reader(fh).get_summary().chunk_indexes)
-    full = simulate(load_config(), macro_step_s=H).series
+    full = simulate(load_config(), exchange_step_s=H).series
     for start in reversed(starts):
         mcap.write_bytes(data[: start + 100])
         try:
-            n = len(series_from_bag(cut, macro_step_s=H))
+            n = len(series_from_bag(cut, exchange_step_s=H))
         except ValueError:                 # nothing whole before this chunk
             continue
         if n < len(full):
@@ -133,7 +133,7 @@ def test_summary_of_a_bag_whose_recorder_was_killed(procs, tmp_path):
     from dct_sim.cosim import simulate, summarise
     config = load_config(soak)
     h = config.scenario.exchange_step_s
-    n = len(series_from_bag(out, macro_step_s=h))
+    n = len(series_from_bag(out, exchange_step_s=h))
     assert 0 < n < 100_000
     # the reference's same steps (deterministic: a prefix of the whole run)
     full = simulate(config.replace_scenario(end_time_s=(n + 1) * h)).series
@@ -154,7 +154,7 @@ def test_summary_of_a_bag_with_a_free_running_tcu(procs, tmp_path):
                          "/dct/actuator/output]")
     tcu = procs.start([sys.executable, str(script), "free"], name="foreign_tcu")
     code, out, err = run_clock(procs, participants_param(ours + ("recorder",)),
-                               f"scenario.macro_step_s:={H_FAST}")
+                               f"scenario.exchange_step_s:={H_FAST}")
     assert code == 0, out + err + tcu.describe()
     assert rec.wait(20) == 0, rec.describe()
     from dct_sim.bags.series import series_from_bag
@@ -164,7 +164,7 @@ def test_summary_of_a_bag_with_a_free_running_tcu(procs, tmp_path):
     got = json.loads(summary(bag, "--json").stdout)
     from dct_sim.config import load_config
     from dct_sim.cosim import simulate
-    ref = simulate(load_config(), macro_step_s=H_FAST).summary()
+    ref = simulate(load_config(), exchange_step_s=H_FAST).summary()
     assert set(got) == set(ref) | {"tcu"} and got["tcu"] == "tcu (free-running)"
     assert got["events"]["lockup_s"] is not None
     # the actuator's solenoid follows the first command after its 50 ms delay

@@ -28,7 +28,7 @@ N_POINTS = 12
 
 
 def sweep(*args, check=True, timeout=180):
-    p = run_cli([DCT_SIM, "sweep", "--macro-step", H, *map(str, args)], timeout=timeout)
+    p = run_cli([DCT_SIM, "sweep", "--exchange-step", H, *map(str, args)], timeout=timeout)
     assert no_traceback([p.stdout, p.stderr]), p.stderr
     if check:
         assert p.returncode == 0, p.stderr
@@ -205,7 +205,7 @@ def test_sweep_refuses_bad_studies_in_one_line(tmp_path, args, why):
 def test_sweep_on_a_dask_local_cluster(tmp_path):
     distributed = pytest.importorskip("distributed")
     from dct_sim.study import execute
-    study = make_study(STUDY[1::2], macro_step_s=float(H))
+    study = make_study(STUDY[1::2], exchange_step_s=float(H))
     pts = points(study)
     with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp",
                                   host="127.0.0.1", dashboard_address="127.0.0.1:0") as cluster:

@@ -75,12 +75,12 @@ def distributed(engine: str, h: float, tmp: Path):
     out = tmp / f"bag-{engine}-{h:g}"
     summary = tmp / f"summary-{engine}-{h:g}.json"
     dct_sim = str(Path(sys.executable).parent / "dct-sim")
-    proc = subprocess.run([dct_sim, "run", "--quiet", "--engine", engine, "--macro-step",
+    proc = subprocess.run([dct_sim, "run", "--quiet", "--engine", engine, "--exchange-step",
                            repr(h), "--out", str(out), "--summary-json", str(summary)],
                           capture_output=True, text=True)
     if proc.returncode not in (0, 1) or not summary.exists():
-        raise SystemExit(f"dct-sim run --macro-step {h} failed:\n{proc.stdout}{proc.stderr}")
-    return series_from_bag(out, macro_step_s=h), json.loads(summary.read_text())
+        raise SystemExit(f"dct-sim run --exchange-step {h} failed:\n{proc.stdout}{proc.stderr}")
+    return series_from_bag(out, exchange_step_s=h), json.loads(summary.read_text())
 
 
 def fmt(x: float | None, unit: float, digits: int = 2) -> str:

@@ -97,7 +97,7 @@ def timeline_section(cfg, results, out):
               "phases while the inputs vary or the sleeve rests on the ring); event times and peaks at the "
               "plant's sub-step resolution. The waveform checks (sleeve held, torque balance, indexing "
               f"spectrum) read the rows of a run exchanging every {WAVEFORM_EXCHANGE_S:g} s "
-              f"(`--macro-step {WAVEFORM_EXCHANGE_S:g}`): the default run's rows are one exchange step apart.\n\n")
+              f"(`--exchange-step {WAVEFORM_EXCHANGE_S:g}`): the default run's rows are one exchange step apart.\n\n")
     out.write("| event (ms) | " + " | ".join(results) + " | paper |\n|---|" + "---|" * (len(results) + 1) + "\n")
     paper = {"solenoid_on_s": "50", "ring_release_s": "~140"}
     ev = {name: events(r.series) for name, r in results.items()}

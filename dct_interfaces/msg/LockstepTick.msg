@@ -5,7 +5,7 @@
 std_msgs/Header header        # stamp = t of `step`
 uint32 run_id                 # changes with every new sim_clock run
 uint64 step                   # START: 0; RESEND: the plant's last step the master knows of
-float64 macro_step_s          # the exchange step H = t_k+1 - t_k (scenario.exchange_step_s)
+float64 exchange_step_s       # the exchange step H = t_k+1 - t_k (scenario.exchange_step_s; was macro_step_s)
 bool final                    # unused (the plant marks the last PlantState `final`)
 
 # The end condition of the run (dct_sim.cosim.RunClock): the plant marks the last PlantState final.

@@ -44,7 +44,7 @@ def crank_phases(n: int) -> np.ndarray:
 
 
 def over_landing_positions(config, engine: str | None = None, n: int = DEFAULT_POSITIONS,
-                           macro_step_s: float | None = None) -> np.ndarray:
+                           exchange_step_s: float | None = None) -> np.ndarray:
     """One monolithic run per landing offset (:func:`landing_offsets`): a structured array of
     ``RESULT_DTYPE`` (``lockup_s`` NaN where the sleeve did not lock)."""
     from dct_sim.cosim import simulate
@@ -52,7 +52,7 @@ def over_landing_positions(config, engine: str | None = None, n: int = DEFAULT_P
     out = np.zeros(n, RESULT_DTYPE)
     for i, offset in enumerate(landing_offsets(config, n)):
         summary = simulate(configure(config, {LANDING_KEY: float(offset)}), engine,
-                           macro_step_s).summary()
+                           exchange_step_s).summary()
         lockup = summary["events"]["lockup_s"]
         out[i] = (offset, summary["peak_engagement_torque_nm"],
                   math.nan if lockup is None else lockup)

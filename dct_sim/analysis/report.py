@@ -106,7 +106,7 @@ def recorded_parameters(summary: dict, result, read: dict) -> dict:
     status = read["status"]
     out = {
         "run_id": result.run_id, "engine model": summary["engine"],
-        "exchange step [s]": summary["macro_step_s"], "steps": result.steps,
+        "exchange step [s]": summary["exchange_step_s"], "steps": result.steps,
         "simulated time [s]": float(f"{summary['sim_time_s']:.9g}"), "TCU": result.tcu,
         "throttle": None if engine0 is None else float(engine0.throttle),
     }
@@ -160,7 +160,7 @@ def compare_with_reference(cfg, summary: dict, bag_series) -> dict:
     import json
 
     from dct_sim.cosim import simulate
-    ref = simulate(cfg, summary["engine"], summary["macro_step_s"])
+    ref = simulate(cfg, summary["engine"], summary["exchange_step_s"])
     ref_summary = json.loads(json.dumps(ref.summary()))
     skip = ("wall_time_s", "tcu", "complete", "incomplete", "steps_read")
     same_summary = ({k: v for k, v in summary.items() if k not in skip}
@@ -174,7 +174,7 @@ def compare_with_reference(cfg, summary: dict, bag_series) -> dict:
               "diff": summary[k] - ref_summary[k]}
              for k in summary if k.startswith(("peak_", "lockup_impulse"))
              and isinstance(summary[k], (int, float)) and k in ref_summary]
-    return {"engine": ref.engine, "exchange_step_s": ref.macro_step_s,
+    return {"engine": ref.engine, "exchange_step_s": ref.exchange_step_s,
             "reference_wall_s": ref.wall_time_s, "same_summary": same_summary,
             "events": events, "peaks": peaks, **series_differences(bag_series, ref.series)}
 
@@ -248,7 +248,7 @@ def collect(bag: str, config: str | None, allow_partial: bool) -> Report:
     result = read_summary(bag)
     summary = result.summary
     try:
-        bag_series, info = series_from_bag(bag, macro_step_s=summary["macro_step_s"],
+        bag_series, info = series_from_bag(bag, exchange_step_s=summary["exchange_step_s"],
                                            run_id=result.run_id, with_info=True)
     except SeriesError as err:
         raise UserError(str(err), code=1) from None
@@ -260,7 +260,7 @@ def collect(bag: str, config: str | None, allow_partial: bool) -> Report:
     progress("drawing the figures")
     figures = figure_pngs(runs, results, config, phases, summary["events"])
     progress(f"running the monolithic reference ({summary['engine']} engine, exchange step "
-             f"{summary['macro_step_s']:g} s, {cfg.source})")
+             f"{summary['exchange_step_s']:g} s, {cfg.source})")
     t0 = time.monotonic()
     comparison = compare_with_reference(cfg, summary, bag_series)
     progress(f"reference done in {time.monotonic() - t0:.1f} s")

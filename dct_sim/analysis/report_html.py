@@ -65,7 +65,7 @@ def fmt(key: str, value: Any) -> str:
         return esc(", ".join(value) if isinstance(value, list) else value)
     if key.startswith("events.") or key == "sim_time_s":
         return ms(value)
-    if key == "macro_step_s":
+    if key == "exchange_step_s":
         return f"{value:g} s"
     if key == "wall_time_s":
         return f"{value:.2f} s"

@@ -7,7 +7,7 @@ step, filled exactly as ``dct_sim.cosim.simulate`` fills its rows (the DOF vecto
 15-DOF coordinates, gear2 taking the merged value after lockup), so that
 ``dct_sim.cosim.summarise`` and every analysis tool take either.
 
-``time_s`` is ``step * h`` with h the macro step (``macro_step_s``, else recovered from the
+``time_s`` is ``step * h`` with h the macro step (``exchange_step_s``, else recovered from the
 header stamps: the integer nanoseconds of one step, / 1e9), which is how the masters compute
 t_k. A step that lacks one of the four messages ends the series there (a bag cut short).
 ``lockup_impulse_nm`` comes from PlantState when the message has that field, else it is 0.
@@ -51,12 +51,12 @@ def _stamp_ns(msg) -> int:
 
 
 def read_run(path: str | os.PathLike, run_id: int | None = None,
-             macro_step_s: float | None = None, verify: bool = False,
+             exchange_step_s: float | None = None, verify: bool = False,
              allow_partial: bool = False) -> dict:
     """``{"run_id", "steps": {topic: {step: msg}}, "runs": [run ids in order]}``.
 
     A message is taken as the nodes take it (``dct_sim.nodes.validation``): the first one of
-    each (run, topic, step) whose values are valid and, when ``macro_step_s`` is given, whose
+    each (run, topic, step) whose values are valid and, when ``exchange_step_s`` is given, whose
     stamp is that step's time and which was recorded while its step or the one before was
     the current one (the last /clock recorded before it, when /clock is in the bag: a node
     takes only inputs of its current step or the next one; if no message of that step was,
@@ -70,7 +70,7 @@ def read_run(path: str | os.PathLike, run_id: int | None = None,
     problem is a :class:`SeriesError` (one line)."""
     from dct_sim.bags.reader import BagReadError
     try:
-        return _read_run(path, run_id, macro_step_s, verify, allow_partial)
+        return _read_run(path, run_id, exchange_step_s, verify, allow_partial)
     except BagReadError as err:
         raise SeriesError(str(err)) from None
     except AttributeError as err:       # a message definition that lacks a field we read
@@ -78,7 +78,7 @@ def read_run(path: str | os.PathLike, run_id: int | None = None,
                           f"({err})") from None
 
 
-def _read_run(path, run_id, macro_step_s, verify, allow_partial) -> dict:
+def _read_run(path, run_id, exchange_step_s, verify, allow_partial) -> dict:
     from dct_sim.bags.reader import BagReader
     from dct_sim.nodes.validation import stamp_problem, value_problem
     if verify:
@@ -95,13 +95,13 @@ def _read_run(path, run_id, macro_step_s, verify, allow_partial) -> dict:
     statuses: dict[int, object] = {}     # run -> its last RunStatus
     running_ns: dict[int, int] = {}      # run -> wall time of its first RUNNING status
     ended_ns: dict[int, int] = {}        # run -> wall time of its last status that has one
-    want = _TOPICS + (T.RUN_STATUS,) + ((T.CLOCK,) if macro_step_s is not None else ())
+    want = _TOPICS + (T.RUN_STATUS,) + ((T.CLOCK,) if exchange_step_s is not None else ())
     for index, (bag_msg, msg) in enumerate(reader.decoded(want)):
         topic = bag_msg.topic
         if topic == T.CLOCK:
             c = msg.clock
             clock_step = round((int(c.sec) * 1_000_000_000 + int(c.nanosec)) * 1e-9
-                               / macro_step_s)
+                               / exchange_step_s)
             continue
         if topic == T.RUN_STATUS:
             run = int(msg.run_id)
@@ -121,7 +121,7 @@ def _read_run(path, run_id, macro_step_s, verify, allow_partial) -> dict:
             continue
         step = int(msg.step)
         if value_problem(topic, msg) is not None or (
-                macro_step_s is not None and stamp_problem(msg, step, macro_step_s) is not None):
+                exchange_step_s is not None and stamp_problem(msg, step, exchange_step_s) is not None):
             skipped += 1
             continue
         in_step = clock_step is None or step - clock_step <= 1   # not recorded too early
@@ -192,19 +192,19 @@ def _latest_free_commands(run: dict, steps: int, any_run: bool = False) -> dict[
 def macro_step_from_stamps(plant_steps: dict) -> float:
     ks = sorted(plant_steps)
     if len(ks) < 2:
-        raise SeriesError("one step only: pass macro_step_s")
+        raise SeriesError("one step only: pass exchange_step_s")
     diffs = [(_stamp_ns(plant_steps[b]) - _stamp_ns(plant_steps[a])) / (b - a)
              for a, b in zip(ks, ks[1:])]
     return round(float(np.median(diffs))) / 1e9
 
 
-def series_from_bag(path: str | os.PathLike, macro_step_s: float | None = None,
+def series_from_bag(path: str | os.PathLike, exchange_step_s: float | None = None,
                     run_id: int | None = None, with_info: bool = False,
                     verify: bool = False, allow_partial: bool = False):
     """The run's series (see module doc); with ``with_info`` also
-    ``{"run_id", "engine", "macro_step_s", "steps", "truncated"}``. ``verify``,
+    ``{"run_id", "engine", "exchange_step_s", "steps", "truncated"}``. ``verify``,
     ``allow_partial``: see :func:`read_run` (an analysis command passes ``verify=True``)."""
-    run = read_run(path, run_id, macro_step_s, verify, allow_partial)
+    run = read_run(path, run_id, exchange_step_s, verify, allow_partial)
     steps = run["steps"]
     plant, engine, actuator, command = (steps[t] for t in _TOPICS)
     # the TCU: a lockstep participant (commands of the run), free-running (run_id 0) or none
@@ -226,7 +226,7 @@ def series_from_bag(path: str | os.PathLike, macro_step_s: float | None = None,
                                                                 tcu == "lockstep")]
         raise SeriesError(f"{path}: step 0 of run {run['run_id']} incomplete "
                           f"(missing {', '.join(missing)})")
-    h = macro_step_s if macro_step_s is not None else macro_step_from_stamps(
+    h = exchange_step_s if exchange_step_s is not None else macro_step_from_stamps(
         {k: plant[k] for k in range(n)})
     series = np.zeros(n, dtype=_dtype())
     names_open = pt.DOF_NAMES_OPEN
@@ -280,7 +280,7 @@ def series_from_bag(path: str | os.PathLike, macro_step_s: float | None = None,
     if not with_info:
         return series
     info = {"run_id": run["run_id"], "engine": ENGINE_NAMES.get(int(engine[0].model), "?"),
-            "macro_step_s": h, "steps": n, "truncated": run["truncated"],
+            "exchange_step_s": h, "steps": n, "truncated": run["truncated"],
             "runs": run["runs"], "tcu": tcu, "read": run}
     return series, info
 

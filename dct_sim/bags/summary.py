@@ -46,18 +46,18 @@ class BagSummary:
         return not self.problems
 
 
-def bag_summary(path: str | os.PathLike, macro_step_s: float | None = None,
+def bag_summary(path: str | os.PathLike, exchange_step_s: float | None = None,
                 run_id: int | None = None, engine: str | None = None,
                 wall_time_s: float | None = None) -> BagSummary:
     """The summary of run ``run_id`` (default: the last complete one) of the bag at ``path``."""
     from dct_sim.cosim import summarise
     try:
-        if macro_step_s is None:
+        if exchange_step_s is None:
             # the step from the stamps, then a second read that applies the same stamp checks
             # as a reader that knows it (dct-sim run)
             _s, first = series_from_bag(path, run_id=run_id, with_info=True)
-            macro_step_s, run_id = first["macro_step_s"], first["run_id"]
-        series, info = series_from_bag(path, macro_step_s=macro_step_s, run_id=run_id,
+            exchange_step_s, run_id = first["exchange_step_s"], first["run_id"]
+        series, info = series_from_bag(path, exchange_step_s=exchange_step_s, run_id=run_id,
                                        with_info=True)
     except (SeriesError, BagReadError) as err:
         raise SummaryError(str(err)) from None
@@ -70,7 +70,7 @@ def bag_summary(path: str | os.PathLike, macro_step_s: float | None = None,
     problems = _problems(read, info["steps"])
     if wall_time_s is None:
         wall_time_s = read["wall_time_s"]
-    summary = summarise(series, engine or info["engine"], macro_step_s, wall_time_s)
+    summary = summarise(series, engine or info["engine"], exchange_step_s, wall_time_s)
     summary["tcu"] = "none" if info["tcu"] == "none" else f"tcu ({info['tcu']})"   # who drove it
     if problems:
         summary["complete"] = False

@@ -353,7 +353,7 @@ def publish_main(argv: list[str] | None = None) -> int:
             report["published"][T.CLOCK] += 1
             if args.lockstep and k == 0:
                 tick = LockstepTick()
-                tick.run_id, tick.step, tick.macro_step_s = args.run_id, 0, args.dt
+                tick.run_id, tick.step, tick.exchange_step_s = args.run_id, 0, args.dt
                 tick.end_time_s, tick.end_after_lockup_s = args.steps * args.dt, 1.0
                 # the roster: the participants (by their JOIN token) and this process as the
                 # producer of every data topic (its own publishers' GUID prefix)

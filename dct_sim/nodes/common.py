@@ -504,24 +504,18 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
                                "(dropped: not in the roster)")
 
     def describe_publisher(self, topic: str, prefix: bytes) -> str:
-        """The node behind a GUID prefix (from the ROS graph, looked up once), else the prefix."""
+        """The node behind a GUID prefix (from the ROS graph, looked up once it names the node:
+        until then, at most once a second), else the prefix."""
         cache = self.__dict__.setdefault("_publisher_names", {})
-        name = cache.get(prefix)
-        if name is None:
-            name = self._lookup_publisher(topic, prefix)
-            if len(cache) < 64:
-                cache[prefix] = name
-        return name
+        name, resolved, at = cache.get(prefix, (None, False, 0.0))
+        now = time.monotonic()
+        if not resolved and now - at >= 1.0:
+            found = self.P.publisher_name(self, topic, prefix)
+            name = found or name or f"publisher {prefix.hex() or 'unknown'}"
+            if len(cache) < 64 or prefix in cache:
+                cache[prefix] = (name, found is not None, now)
+        return name or f"publisher {prefix.hex() or 'unknown'}"
 
-    def _lookup_publisher(self, topic: str, prefix: bytes) -> str:
-        try:
-            for ep in self.get_publishers_info_by_topic(topic):
-                if bytes(ep.endpoint_gid[:12]) == prefix:
-                    ns = ep.node_namespace.rstrip("/")
-                    return f"node {ns}/{ep.node_name}"
-        except Exception:   # noqa: BLE001 - the graph is a courtesy here
-            pass
-        return f"publisher {prefix.hex() or 'unknown'}"
 
     def _on_control(self, data, info, handler) -> None:
         from rclpy.serialization import deserialize_message
@@ -625,8 +619,8 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
                     return
                 self._not_ours(msg.run_id, ids)  # a run that another process plays our role in
                 return
-            if not (msg.macro_step_s > 0.0):
-                self.reject(self._topics.LOCKSTEP_TICK, f"START with exchange step {msg.macro_step_s}")
+            if not (msg.exchange_step_s > 0.0):
+                self.reject(self._topics.LOCKSTEP_TICK, f"START with exchange step {msg.exchange_step_s}")
                 return
             if self.running:
                 if prefix != self._master:     # a second master while a run goes on
@@ -638,7 +632,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
             self._producers = {t: ids[r][0] for t, r in P.PRODUCER.items() if r in ids}
             free = P.parse_roster(msg.free_roster, msg.free_roster_ids)
             self._free_producers = {t: free[r][0] for t, r in P.PRODUCER.items() if r in free}
-            self._start_run(P.RunSpec(msg.run_id, msg.macro_step_s, msg.end_time_s,
+            self._start_run(P.RunSpec(msg.run_id, msg.exchange_step_s, msg.end_time_s,
                                       msg.end_after_lockup_s, tuple(msg.roster), msg.realtime,
                                       {r: p for r, (p, _) in ids.items()}))
             return

@@ -477,7 +477,7 @@ class Recorder:
                 self.bag_index += 1
                 self._open_bag(f"{self.base_path}_{self.bag_index}")
                 self.log.info(f"run {tick.run_id} goes to {self.writer.path}")
-        self.run_id, self.h = tick.run_id, tick.macro_step_s
+        self.run_id, self.h = tick.run_id, tick.exchange_step_s
         self.master, self.master_heard = guid, time.monotonic()
         self.status_from = {guid} | {p for p, _ in ids.values()}
         tcu_lockstep = "tcu" in tick.roster
@@ -491,7 +491,7 @@ class Recorder:
         self._write_free_early()
         self._write_early()
         self.waiting = False
-        self.run_wall0 = announce.run_started(self.node, tick.run_id, tick.macro_step_s,
+        self.run_wall0 = announce.run_started(self.node, tick.run_id, tick.exchange_step_s,
                                               tick.roster, f"recording to {self.writer.path}")
         late = self.unmatched_topics()
         if late:       # discovery: the writer may see this reader while it does not see the writer

@@ -204,19 +204,15 @@ class SimClock(_node_base()):  # type: ignore[misc]
                 del self.foreign_names[next(iter(self.foreign_names))]
 
     def _publisher_name(self, topic: str, prefix: bytes) -> str:
+        """The node behind a GUID prefix (``protocol.publisher_name``: from the ROS graph,
+        kept once the graph names it; until then retried)."""
         cache = self.__dict__.setdefault("_names", {})
-        if prefix not in cache and len(cache) < 64:
-            cache[prefix] = self._lookup_publisher(topic, prefix)
-        return cache.get(prefix) or self._lookup_publisher(topic, prefix)
-
-    def _lookup_publisher(self, topic: str, prefix: bytes) -> str:
-        try:
-            for ep in self.get_publishers_info_by_topic(topic):
-                if bytes(ep.endpoint_gid[:12]) == prefix:
-                    return f"node {ep.node_namespace.rstrip('/')}/{ep.node_name}"
-        except Exception:   # noqa: BLE001
-            pass
-        return f"publisher {prefix.hex() or 'unknown'}"
+        name = cache.get(prefix)
+        if name is None:
+            name = P.publisher_name(self, topic, prefix)
+            if name is not None and len(cache) < 64:
+                cache[prefix] = name
+        return name or f"publisher {prefix.hex() or 'unknown'}"
 
     def _on_ack(self, msg, prefix: bytes = b"") -> None:
         name, now = msg.participant, time.monotonic()
@@ -486,7 +482,7 @@ class SimClock(_node_base()):  # type: ignore[misc]
         m = self._tick_msg
         step = P.resend_from(self.roster, self.completed, self.final_step) \
             if command == P.RESEND else self.plant_step()
-        m.run_id, m.step, m.macro_step_s, m.final = self.run_id, step, self.h, False
+        m.run_id, m.step, m.exchange_step_s, m.final = self.run_id, step, self.h, False
         m.end_time_s, m.end_after_lockup_s = sc.end_time_s, sc.end_after_lockup_s
         m.command, m.realtime, m.roster = command, bool(self.realtime), list(self.roster)
         m.roster_ids = [P.roster_id(*self.ids[n]) for n in self.roster]

@@ -96,16 +96,16 @@ def value_problem(topic: str, msg) -> str | None:
     return None
 
 
-def stamp_problem(msg, step: int, macro_step_s: float) -> str | None:
+def stamp_problem(msg, step: int, exchange_step_s: float) -> str | None:
     """Why the stamp of a lockstep message of ``step`` is wrong (it must be t_k = k h, within
     h/2; at step 0 exactly 0 while h is unknown), or None."""
-    return stamp_ns_problem(stamp_ns(msg), step, macro_step_s)
+    return stamp_ns_problem(stamp_ns(msg), step, exchange_step_s)
 
 
-def stamp_ns_problem(got: int, step: int, macro_step_s: float) -> str | None:
+def stamp_ns_problem(got: int, step: int, exchange_step_s: float) -> str | None:
     """:func:`stamp_problem` for a stamp in integer nanoseconds."""
-    want = int(round(step * macro_step_s * 1e9))
-    tol = macro_step_s * 0.5e9
+    want = int(round(step * exchange_step_s * 1e9))
+    tol = exchange_step_s * 0.5e9
     if abs(got - want) > tol:
         when = "in the past" if got < want else "in the future"
         return f"stamp {got * 1e-9:.9g} s {when} of step {step} (t = {want * 1e-9:.9g} s)"

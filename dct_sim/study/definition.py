@@ -27,6 +27,7 @@ import json
 import math
 import os
 import re
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +35,7 @@ import numpy as np
 import yaml
 
 RANDOM_KINDS = ("uniform", "normal")
-FILE_KEYS = ("config", "engine", "macro_step_s", "seed", "samples", "parameters")
+FILE_KEYS = ("config", "engine", "exchange_step_s", "seed", "samples", "parameters")
 
 
 class StudyError(ValueError):
@@ -62,7 +63,7 @@ class Study:
     config_path: str           # absolute path of the scenario file
     config_sha256: str         # hash of the loaded configuration (every section's values)
     engine: str | None         # engine model override (None: the scenario's)
-    macro_step_s: float | None
+    exchange_step_s: float | None
     seed: int
     samples: int | None
     params: tuple[ParamSpec, ...]
@@ -70,7 +71,7 @@ class Study:
     def identity(self) -> dict:
         """What makes two studies the same (the resumable output compares this)."""
         return {"config_sha256": self.config_sha256, "engine": self.engine,
-                "macro_step_s": self.macro_step_s, "seed": self.seed, "samples": self.samples,
+                "exchange_step_s": self.exchange_step_s, "seed": self.seed, "samples": self.samples,
                 "parameters": [p.as_json() for p in self.params]}
 
     def digest(self) -> str:
@@ -228,6 +229,13 @@ def read_study_file(path: str | os.PathLike) -> dict:
                          + (f" (line {mark.line + 1})" if mark else "")) from None
     if not isinstance(data, dict):
         raise StudyError(f"--study {p}: expected a mapping with keys {', '.join(FILE_KEYS)}")
+    if "macro_step_s" in data:          # the exchange step's former name (one more release)
+        if "exchange_step_s" in data:
+            raise StudyError(f"--study {p}: macro_step_s and exchange_step_s: give one "
+                             "(macro_step_s is the deprecated name)")
+        print(f"dct-sim: warning: --study {p}: macro_step_s is deprecated: use exchange_step_s",
+              file=sys.stderr)
+        data["exchange_step_s"] = data.pop("macro_step_s")
     for k in data:
         if k not in FILE_KEYS:
             raise StudyError(f"--study {p}: {k}: no such key (known: {', '.join(FILE_KEYS)})")
@@ -243,7 +251,7 @@ def read_study_file(path: str | os.PathLike) -> dict:
 
 def make_study(assignments: list[str] = (), study_file: str | None = None,
                config_path: str | None = None, engine: str | None = None,
-               macro_step_s: float | None = None, seed: int | None = None,
+               exchange_step_s: float | None = None, seed: int | None = None,
                samples: int | None = None) -> Study:
     """The study of the command-line options (they win over the study file's values)."""
     from dct_sim.config import default_scenario_path, load_config
@@ -265,11 +273,11 @@ def make_study(assignments: list[str] = (), study_file: str | None = None,
     engine = engine or data.get("engine")
     if engine is not None and engine not in ("mean", "harmonic"):
         raise StudyError(f"engine {engine!r}: expected mean or harmonic")
-    h = macro_step_s if macro_step_s is not None else data.get("macro_step_s")
+    h = exchange_step_s if exchange_step_s is not None else data.get("exchange_step_s")
     if h is not None and (isinstance(h, bool) or not isinstance(h, (int, float))
                           or not 0 < h <= 1e-2):
-        raise StudyError(f"macro step {h!r}: expected a step in (0, 0.01] s")
-    for fixed, key in ((engine, "scenario.engine_model"), (h, "scenario.macro_step_s")):
+        raise StudyError(f"exchange step {h!r}: expected a step in (0, 0.01] s")
+    for fixed, key in ((engine, "scenario.engine_model"), (h, "scenario.exchange_step_s")):
         if fixed is not None and key in specs:
             raise StudyError(f"{key} is swept and also fixed ({fixed}): give one of the two")
     seed = seed if seed is not None else data.get("seed", 0)

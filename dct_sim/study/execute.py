@@ -28,14 +28,14 @@ def _warm(config_path: str) -> None:
     base_config(config_path)                      # load the scenario once per worker
 
 
-def run_local(points: list[dict], config_path: str, engine, macro_step_s, workers: int
+def run_local(points: list[dict], config_path: str, engine, exchange_step_s, workers: int
               ) -> Iterator[tuple[dict, dict | None]]:
     """A pool of ``workers`` processes (fork: they start in milliseconds)."""
     ctx = multiprocessing.get_context("fork")
     pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_warm,
                                   initargs=(config_path,))
     try:
-        futures = {pool.submit(run_point, p, config_path, engine, macro_step_s): p
+        futures = {pool.submit(run_point, p, config_path, engine, exchange_step_s): p
                    for p in points}
         for fut in cf.as_completed(futures):
             try:
@@ -59,7 +59,7 @@ def connect(address: str, timeout_s: float = 5.0):
                          ) from None
 
 
-def run_dask(points: list[dict], config_path: str, engine, macro_step_s, client,
+def run_dask(points: list[dict], config_path: str, engine, exchange_step_s, client,
              study_digest: str) -> Iterator[tuple[dict, dict | None]]:
     """Every point a task on the cluster of ``client`` (a scheduler address or a
     ``distributed.Client``, closed at the end); the workers must import this dct_sim."""
@@ -71,7 +71,7 @@ def run_dask(points: list[dict], config_path: str, engine, macro_step_s, client,
         if not client.scheduler_info().get("workers"):
             client.wait_for_workers(1, timeout=30)
         futures = client.map(run_point, points, config_path=config_path, engine=engine,
-                             macro_step_s=macro_step_s, pure=False,
+                             exchange_step_s=exchange_step_s, pure=False,
                              key=[f"dct-sim-{study_digest[:12]}-{p['point_id']}" for p in points])
         by_key = {f.key: p for f, p in zip(futures, points)}
         for fut in as_completed(futures):

@@ -24,7 +24,7 @@ from dct_sim.study.point import ERROR, POINT_ID, RUN_WALL
 STUDY_FILE, ROWS_FILE = "study.json", "rows.jsonl"
 CSV_FILE, PARQUET_FILE, PLOTS_DIR = "results.csv", "results.parquet", "plots"
 OURS = {STUDY_FILE, ROWS_FILE, CSV_FILE, PARQUET_FILE, PLOTS_DIR}
-NOT_FIGURES = {"engine", "macro_step_s"}      # summary keys that are settings, not results
+NOT_FIGURES = {"engine", "exchange_step_s"}      # summary keys that are settings, not results
 
 
 def check(out: Path, study: Study, force: bool) -> None:
@@ -69,7 +69,7 @@ def prepare(out: Path, study: Study, force: bool, dry_run: bool = False) -> None
 def _changed(old: dict | None, new: dict) -> str:
     if old is None:
         return f"no readable {STUDY_FILE}"
-    names = [k for k in ("parameters", "config_sha256", "engine", "macro_step_s", "seed",
+    names = [k for k in ("parameters", "config_sha256", "engine", "exchange_step_s", "seed",
                          "samples") if old.get(k) != new.get(k)]
     label = {"config_sha256": "configuration values"}
     return "changed: " + ", ".join(label.get(n, n) for n in names) if names else "changed"

@@ -51,7 +51,7 @@ def flatten(mapping: dict, prefix: str = "") -> dict[str, Any]:
 
 
 def run_point(point: dict, config_path: str, engine: str | None = None,
-              macro_step_s: float | None = None) -> dict:
+              exchange_step_s: float | None = None) -> dict:
     """The row of ``point`` (``{"point_id", "params"}``, see ``definition.points``)."""
     import numpy as np
     from dct_sim.cosim import simulate
@@ -61,7 +61,7 @@ def run_point(point: dict, config_path: str, engine: str | None = None,
     try:
         config = configure(base_config(config_path), point["params"])
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            result = simulate(config, engine, macro_step_s)
+            result = simulate(config, engine, exchange_step_s)
         row.update(flatten(result.summary()))
         row[ERROR] = None
     except ConfigError as err:
