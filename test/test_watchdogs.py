@@ -7,6 +7,8 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+import sys
+import textwrap
 import time
 from pathlib import Path
 
@@ -131,3 +133,37 @@ def test_full_disk_is_reported_in_one_line_and_the_bag_says_what_it_holds(procs,
     assert found.messages > 0 and found.last_complete_step is not None, found
     text = (out / "metadata.yaml").read_text()
     assert "cut short" in text or "in progress" in text, text[:400]
+
+
+def test_a_node_whose_dds_teardown_hangs_still_exits(tmp_path):
+    """`main_entry` bounds the teardown (destroy_node, rclpy shutdown): a DDS participant whose
+    shutdown hangs in native code (seen once: a forked sim_clock, 10 s after its last word) is
+    left behind after TEARDOWN_LIMIT_S with one line, and the node's exit code stands. The hang
+    is made here by a shutdown that sleeps; the node, rclpy and DDS are real."""
+    script = tmp_path / "hung_teardown.py"
+    script.write_text(textwrap.dedent('''
+        import sys, time
+        import rclpy
+        from dct_sim.nodes.common import main_entry
+
+        class Quick:
+            def __init__(self):
+                self.node = rclpy.create_node("quick")
+            def spin(self):
+                return 7
+            def get_name(self):
+                return "quick"
+            def destroy_node(self):
+                self.node.destroy_node()
+
+        rclpy.try_shutdown = lambda *a, **k: time.sleep(60)    # the hang
+        sys.exit(main_entry(Quick, []))
+    '''))
+    t0 = time.monotonic()
+    p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60)
+    took = time.monotonic() - t0
+    assert p.returncode == 7, p.stderr
+    assert took < 20, took
+    lines = [x for x in p.stderr.splitlines() if x.strip()]
+    assert len(lines) == 1 and "quick: shutting down its DDS participant took over" in lines[0], \
+        p.stderr

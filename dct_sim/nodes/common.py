@@ -293,6 +293,11 @@ def main_entry(factory: Callable, argv: list[str] | None = None, name: str = "",
         code = 0 if not isinstance(err, ConfigError) else 2
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        # the node's work is done and said; the DDS library's teardown has hung in native code
+        # (a forked sim_clock, once in a clean-clone CI run, for over 10 s): bounded
+        watchdog = threading.Timer(TEARDOWN_LIMIT_S, _teardown_hung, (label, code))
+        watchdog.daemon = True
+        watchdog.start()
         if node is not None:
             try:
                 node.destroy_node()
@@ -302,7 +307,17 @@ def main_entry(factory: Callable, argv: list[str] | None = None, name: str = "",
             rclpy.try_shutdown()
         except Exception:      # noqa: BLE001
             pass
+        watchdog.cancel()
     return int(code)
+
+
+TEARDOWN_LIMIT_S = 3.0      # destroying the node and shutting rclpy down takes ~0.1 s
+
+
+def _teardown_hung(label: str, code) -> None:
+    print(f"{label}: shutting down its DDS participant took over {TEARDOWN_LIMIT_S:g} s "
+          "(native code); exiting without waiting for it", file=sys.stderr, flush=True)
+    os._exit(int(code) if isinstance(code, int) else 1)
 
 
 def clock_cdr(stamp_ns: int) -> bytes:
