@@ -2,6 +2,7 @@
 naming the dead node and the step it was on; the live ones, which only wait, are not blamed."""
 from __future__ import annotations
 
+import re
 import signal
 import time
 
@@ -36,8 +37,15 @@ def test_dead_participant_is_named(procs, ros_observer):
     finally:
         ros_observer.node.destroy_subscription(sub)
     failed = [s for s in states if s.state == RunStatus.STATE_FAILED][-1]
-    assert detected < 2.0, f"failure noticed after {detected:.2f} s"
     assert "actuator (no heartbeat for" in failed.reason, failed.reason
+    # sim_clock's own account: the silence it measured when it gave up, just past the 1 s
+    # timeout (a heartbeat every 0.2 s); what this process saw adds DDS and scheduling on two
+    # busy cores (2.05 s once in a clean-clone CI run, against ~1.2 s usually)
+    quiet = float(re.search(r"no heartbeat for ([0-9.]+) s", failed.reason).group(1))
+    print(f"actuator killed: sim_clock gave up after {quiet:.1f} s of silence; FAILED seen "
+          f"{detected:.2f} s after the kill")
+    assert 1.0 <= quiet <= 2.0, failed.reason          # within 1 s of its timeout
+    assert detected < 3.0, f"failure noticed after {detected:.2f} s"
     assert f"step {failed.step}" in failed.reason
     for name in ("engine", "plant", "tcu"):          # alive, only waiting: never blamed
         assert f"{name} (" not in failed.reason, failed.reason

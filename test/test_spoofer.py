@@ -74,7 +74,8 @@ SPOOFER = textwrap.dedent('''
             print("up", flush=True)
 
         def raw(self, topic, cls, data):
-            if bytes(data) in self.own_set:                # its own copy, heard back
+            # its own copy, heard back (DDS may pad a payload to a multiple of 4 bytes)
+            if bytes(data).rstrip(b"\\0") in self.own_set:
                 return
             try:
                 msg = deserialize_message(data, cls)
@@ -84,12 +85,15 @@ SPOOFER = textwrap.dedent('''
 
         def echo(self, topic, msg):
             copy = mutate(msg)
-            data = serialize_message(copy)
+            data = serialize_message(copy).rstrip(b"\\0")
             if len(self.own) == self.own.maxlen:
                 self.own_set.discard(self.own[0])
             self.own.append(data)
             self.own_set.add(data)
-            self.pubs[topic].publish(copy)
+            try:
+                self.pubs[topic].publish(copy)
+            except Exception:       # rclpy shut down (SIGINT) while a callback ran: done
+                return
             self.sent += 1
 
     def main():
@@ -98,6 +102,8 @@ SPOOFER = textwrap.dedent('''
         try:
             rclpy.spin(node)
         except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        except Exception:           # SIGINT shut the context down mid-spin
             pass
         finally:
             print(f"sent {node.sent}", flush=True)

@@ -593,17 +593,18 @@ class Recorder:
             self.ack_pub.publish(msg)
 
     def unmatched_inputs(self) -> int:
-        """The lockstep's data topics whose reader has not matched a writer yet (JOIN.step: the
-        master starts a run when it is 0, or 10 s after the last JOIN, 2 s with a partial
-        roster): a message published before this reader matched its writer would be missing
-        from the bag."""
+        """The lockstep's data topics and the tick topic whose reader has not matched a writer
+        yet (JOIN.step: the master starts a run when it is 0, or 10 s after the last JOIN, 2 s
+        with a partial roster): a message published before this reader matched its writer
+        would be missing from the bag (a START: never taken)."""
         return len(self.unmatched_topics())
 
     def unmatched_topics(self) -> list[str]:
         if not self.lockstep:
             return []
-        return [topic for topic, _, sub in self.subs
-                if topic in self.expected and sub.get_publisher_count() < 1]
+        return [topic for topic, _, sub in self.subs          # START comes on the tick topic
+                if (topic in self.expected or topic == T.LOCKSTEP_TICK)
+                and sub.get_publisher_count() < 1]
 
     def beat(self) -> None:
         """Heartbeat thread: JOIN while waiting for a run, HEARTBEAT (steps held) inside one."""
