@@ -9,7 +9,6 @@ be rejected: the shift would never happen."""
 from __future__ import annotations
 
 import json
-import sys
 import textwrap
 
 import pytest
@@ -18,7 +17,7 @@ from bag_check import STATE_DONE, read_bag
 from conftest import VENV_BIN, no_traceback
 from dct_sim.config import load_config
 from dct_sim.cosim import simulate
-from test_nodes_support import wait_until
+from test_nodes_support import paper_scenario_lasting, start_foreign_script, wait_until
 
 pytest.importorskip("dct_interfaces.msg", reason="dct_interfaces not built (run ./setup.sh)")
 
@@ -80,19 +79,9 @@ SPOOFER = textwrap.dedent('''
 
 
 def test_free_running_commands_only_from_the_tcu_that_joined(procs, tmp_path):
-    script = tmp_path / "spoofer.py"
-    script.write_text(SPOOFER)
-    spoofer = procs.start([sys.executable, str(script)], name="spoofer")
-    assert wait_until(lambda: "up" in spoofer.stdout() or not spoofer.running(), 60), \
-        spoofer.describe()
+    spoofer = start_foreign_script(procs, tmp_path, SPOOFER, "spoofer")
     bag, summary = tmp_path / "bag", tmp_path / "summary.json"
-    # 2 s at wall pace (the paper's scenario, run on after lockup): the spoofer has matched
-    # every reader of its topic long before the run ends, whatever discovery takes under load
-    from test_reliability import _config_copy
-
-    def two_seconds(files):
-        files["scenario_paper.yaml"]["scenario"].update(end_time_s=2.0, end_after_lockup_s=2.0)
-    config = _config_copy(tmp_path, two_seconds)
+    config = paper_scenario_lasting(tmp_path, 2.0)         # 2 s at wall pace
     run = procs.start([DCT_SIM, "run", "--tcu", "free", "--realtime", "--quiet", "--config",
                        str(config), "--out", str(bag), "--summary-json", str(summary)],
                       name="dct-sim-run")

@@ -93,3 +93,25 @@ def alive(pid: int) -> bool:
         return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
     except OSError:
         return False
+
+
+def start_foreign_script(procs, tmp_path: Path, text: str, name: str):
+    """A plain-rclpy script (its text) started as a process; returns once it prints "up"."""
+    import sys
+    script = tmp_path / f"{name}.py"
+    script.write_text(text)
+    child = procs.start([sys.executable, str(script)], name=name)
+    assert wait_until(lambda: "up" in child.stdout() or not child.running(), 60), \
+        child.describe()
+    return child
+
+
+def paper_scenario_lasting(tmp_path: Path, seconds: float) -> Path:
+    """A copy of the shipped config whose paper scenario runs on to ``seconds`` (past lockup):
+    long enough for a foreign process to have discovered every node, whatever the load."""
+    from test_reliability import _config_copy
+
+    def longer(files):
+        files["scenario_paper.yaml"]["scenario"].update(end_time_s=seconds,
+                                                        end_after_lockup_s=seconds)
+    return _config_copy(tmp_path, longer)

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 import re
-import sys
 import textwrap
 
 import pytest
@@ -16,7 +15,7 @@ from bag_check import read_bag
 from conftest import VENV_BIN, no_traceback
 from dct_sim.config import load_config
 from dct_sim.cosim import simulate
-from test_nodes_support import wait_until
+from test_nodes_support import paper_scenario_lasting, start_foreign_script
 
 pytest.importorskip("dct_interfaces.msg", reason="dct_interfaces not built (run ./setup.sh)")
 
@@ -116,19 +115,9 @@ SPOOFER = textwrap.dedent('''
 
 @pytest.mark.parametrize("mode", ["lockstep", "free-running"])
 def test_a_spoofer_of_every_topic_changes_nothing(procs, tmp_path, mode):
-    script = tmp_path / "spoofer.py"
-    script.write_text(SPOOFER)
-    spoofer = procs.start([sys.executable, str(script)], name="spoofer")
-    assert wait_until(lambda: "up" in spoofer.stdout() or not spoofer.running(), 60), \
-        spoofer.describe()
+    spoofer = start_foreign_script(procs, tmp_path, SPOOFER, "spoofer")
     bag, summary = tmp_path / "bag", tmp_path / "summary.json"
-    # the paper's scenario run on to 2 s: the spoofer has discovered every node long before
-    # the run ends, whatever discovery takes under load
-    from test_reliability import _config_copy
-
-    def two_seconds(files):
-        files["scenario_paper.yaml"]["scenario"].update(end_time_s=2.0, end_after_lockup_s=2.0)
-    config = _config_copy(tmp_path, two_seconds)
+    config = paper_scenario_lasting(tmp_path, 2.0)
     free = ["--tcu", "free", "--realtime"] if mode == "free-running" else []
     run = procs.start([DCT_SIM, "run", "--quiet", "--config", str(config), "--out", str(bag),
                        "--summary-json", str(summary), *free],
