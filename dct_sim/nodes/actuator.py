@@ -181,7 +181,11 @@ class ActuatorNode(LockstepNode):
 
     def fill_ack(self, msg) -> None:
         if msg.kind == self.P.HEARTBEAT:
-            msg.note = self.waiting_for_tcu()
+            msg.note = "; ".join(n for n in (self.waiting_for_tcu(), msg.note) if n)
+
+    def reader_renewed(self, old, new) -> None:
+        if old is self._cmd_sub:
+            self._cmd_sub = new
 
     def value_problem(self, topic: str, fields: tuple) -> str | None:
         if topic == self._cmd_topic:            # dct_sim.nodes.validation's rule for commands

@@ -40,7 +40,7 @@ import time
 import weakref
 from typing import Callable
 
-from dct_sim.nodes import announce
+from dct_sim.nodes import announce, rematch
 
 HOT_TIMEOUT_S = 0.02      # a hot wait that long with nothing: wait on everything once
 CONTROL_SWEEP_S = 0.005   # while hot, ticks, statuses and /clock are taken at least this often
@@ -142,6 +142,12 @@ class Spinner:
         self._srv_handles = [s.handle for s in srvs]
         self._ws = self._rclpy.WaitSet(len(subs), 1, 0, 0, len(srvs), 0, self.context.handle)
         self.set_hot(self._hot_subs, self._also)
+
+    def replace(self, old, new) -> None:
+        """A subscription made anew (``rematch``): wait on ``new`` where ``old`` was."""
+        self._hot_subs = [new if s is old else s for s in self._hot_subs]
+        self._also = [new if s is old else s for s in self._also]
+        self.refresh()
 
     def set_hot(self, subscriptions, also=()) -> None:
         """Subscriptions (rclpy objects) the hot wait set waits on; ``also``: further ones
@@ -470,6 +476,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         self._spinner: Spinner | None = None
         self._run_wall0: float | None = None    # wall clock (monotonic) the run started at
         self._joined_unmatched = -1             # JOIN.step last sent (outputs not yet matched)
+        self._renewal = rematch.ReaderRenewal(self, self.get_logger().warning)
         self._heartbeat = Heartbeat(self._beat, protocol.HEARTBEAT_PERIOD_S, self._join_due,
                                     self._join_pending)
 
@@ -837,7 +844,8 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
 
     def _beat(self) -> None:
         if self.running:               # HEARTBEAT.step: steps completed = the next one to do
-            self._send_ack(self.P.HEARTBEAT, self.run_id, self.completed + 1)
+            self._send_ack(self.P.HEARTBEAT, self.run_id, self.completed + 1,
+                           self.heartbeat_note())
             if time.monotonic() - self._master_heard > MASTER_LOST_AFTER_S:
                 self._master_lost = self.run_id          # the main loop abandons the run
         else:                          # JOIN.step: outputs not yet matched to a full roster
@@ -863,8 +871,30 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         full = self.P.ROLES
         outputs = sum(1 for _, _, pub, topic in self._outputs
                       if pub.get_subscription_count() < self.P.consumers(topic, full))
-        readers = [self._tick_sub] + [s for s in self.subscriptions if hasattr(s, "hot")]
-        return outputs + sum(1 for sub in readers if sub.get_publisher_count() < 1)
+        return outputs + sum(1 for sub in self._readers() if not rematch.matched(sub))
+
+    def _readers(self) -> list:
+        """The readers a run needs matched: the tick and every input."""
+        return [self._tick_sub] + [s for s in self.subscriptions if hasattr(s, "hot")]
+
+    def renew_lagging_readers(self) -> None:
+        """Make anew each reader that matched no writer although the graph names one
+        (:mod:`rematch`); from the spinning thread, outside the hot path."""
+        due = self._renewal.due(self._readers())
+        for old in due:
+            new = self._renewal.renew(old)
+            if old is self._tick_sub:
+                self._tick_sub = new
+            self.reader_renewed(old, new)
+            if self._spinner is not None:
+                self._spinner.replace(old, new)
+
+    def reader_renewed(self, old, new) -> None:
+        """A node that keeps a reader of its own in an attribute replaces it here."""
+
+    def heartbeat_note(self) -> str:
+        """A heartbeat's note: the readers that matched no writer (a stall message quotes it)."""
+        return rematch.unmatched_note(self, self._readers())
 
     def _abandon_if_master_lost(self) -> None:
         lost, self._master_lost = self._master_lost, None
@@ -950,6 +980,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
                     self._abandon_if_master_lost()
                 if self._hot_ok() and spin_once(HOT_TIMEOUT_S, True):
                     continue
+                self.renew_lagging_readers()
                 spin_once(IDLE_WAIT_S)
         finally:
             self._end_spin()
@@ -979,6 +1010,7 @@ def spin_together(nodes: list) -> None:
             for node in nodes:
                 if node._master_lost is not None:
                     node._abandon_if_master_lost()
+                node.renew_lagging_readers()
             spinner.spin_once(IDLE_WAIT_S)
     finally:
         for node in nodes:

@@ -63,7 +63,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from dct_sim import topics as T
-from dct_sim.nodes import announce
+from dct_sim.nodes import announce, rematch
 from dct_sim.nodes.common import MASTER_LOST_AFTER_S
 from dct_sim.bags import cdr
 
@@ -140,6 +140,8 @@ class Recorder:
             sub = node.create_subscription(
                 cls, topic, self._make_callback(topic), qos, raw=True)
             self.subs.append((topic, cls, sub))
+        self.subs_changed = False
+        self.renewal = rematch.ReaderRenewal(node, node.get_logger().warning)
         # lockstep bookkeeping
         from dct_sim.nodes import protocol
         from dct_sim.nodes.wire import codec
@@ -241,6 +243,9 @@ class Recorder:
         ws = _rclpy.WaitSet(len(handles), 1, 0, 0, len(srvs), 0, self.node.context.handle)
         try:
             while keep_going() and not self.done:
+                if self.subs_changed:              # a reader made anew (renew_lagging_readers)
+                    self.subs_changed = False
+                    handles = [sub.handle for _, _, sub in self.subs]
                 ws.clear_entities()
                 for h in handles:
                     ws.add_subscription(h)
@@ -579,9 +584,9 @@ class Recorder:
                            f"bag {self.writer.path}" + (f"; {then}" if then else ""), error)
         self.run_wall0 = None
 
-    def send(self, kind: int, step: int = 0) -> None:
+    def send(self, kind: int, step: int = 0, note: str = "") -> None:
         msg = self._ack_cls()
-        msg.note = self.token if kind == KIND_JOIN else ""
+        msg.note = self.token if kind == KIND_JOIN else note
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(
             int(round(max(step, 0) * self.h * 1e9)), 1_000_000_000)
         msg.run_id = self.run_id or 0
@@ -600,11 +605,22 @@ class Recorder:
         return len(self.unmatched_topics())
 
     def unmatched_topics(self) -> list[str]:
+        return [sub.topic_name for sub in self.run_readers() if not rematch.matched(sub)]
+
+    def run_readers(self) -> list:
+        """The readers a lockstep run needs matched: its data topics and the tick (START)."""
         if not self.lockstep:
             return []
-        return [topic for topic, _, sub in self.subs          # START comes on the tick topic
-                if (topic in self.expected or topic == T.LOCKSTEP_TICK)
-                and sub.get_publisher_count() < 1]
+        return [sub for topic, _, sub in self.subs
+                if topic in self.expected or topic == T.LOCKSTEP_TICK]
+
+    def renew_lagging_readers(self, now: float) -> None:
+        """Make anew each reader that matched no writer although the graph names one
+        (:mod:`dct_sim.nodes.rematch`); nothing waits on such a reader, so nothing is lost."""
+        for old in self.renewal.due(self.run_readers(), now):
+            new = self.renewal.renew(old, now)
+            self.subs = [(t, c, new if s is old else s) for t, c, s in self.subs]
+            self.subs_changed = True
 
     def beat(self) -> None:
         """Heartbeat thread: JOIN while waiting for a run, HEARTBEAT (steps held) inside one."""
@@ -613,13 +629,15 @@ class Recorder:
         if self.waiting or self.run_id is None:
             self.send(KIND_JOIN, self.unmatched_inputs())
         else:
-            self.send(self.P.HEARTBEAT, self.progress + 1)
+            self.send(self.P.HEARTBEAT, self.progress + 1,
+                      rematch.unmatched_note(self.node, self.run_readers()))
 
     def housekeeping(self) -> None:
         """Called from the main loop after every drain."""
         now = time.monotonic()
         if self.writer is not None and not self.writer.closed:
             self.writer.poll()
+        self.renew_lagging_readers(now)
         if self.lockstep and self.run_id is not None and self.final_acked_at is None and \
                 self.final_run != self.run_id and now - self.master_heard > MASTER_LOST_AFTER_S:
             # inside a run, its sim_clock silent (killed?): close the bag as cut short, saying so

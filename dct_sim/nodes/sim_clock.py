@@ -162,6 +162,7 @@ class SimClock(_node_base()):  # type: ignore[misc]
         self.seen: dict[str, bool] = {}          # name -> lockstep flag (latest JOIN)
         self.ids: dict[str, tuple[bytes, str]] = {}   # name -> (GUID prefix, token) of its JOIN
         self.unmatched: dict[str, int] = {}
+        self.beat_notes: dict[str, str] = {}    # participant -> its last heartbeat's note
         self.own_prefix = b""                    # our own statuses come back: not foreign
         self.foreign_here = 0
         self.foreign_by: dict[str, int] = {}     # participants' counts (heartbeats)
@@ -272,8 +273,10 @@ class SimClock(_node_base()):  # type: ignore[misc]
             self.foreign_by[name] = msg.foreign_messages
             if msg.foreign_publisher:
                 self.foreign_names.setdefault(msg.foreign_publisher, None)
-        if name == "actuator" and kind == P.HEARTBEAT:
-            self.actuator_note = msg.note
+        if kind == P.HEARTBEAT:
+            self.beat_notes[name] = msg.note    # e.g. its readers that matched no writer
+            if name == "actuator":
+                self.actuator_note = msg.note
         if name == "plant":
             self.phase = msg.phase
             self.late = (msg.late_periods, msg.lateness_p50_s, msg.lateness_p99_s,
@@ -589,9 +592,12 @@ class SimClock(_node_base()):  # type: ignore[misc]
             name, step = who
             never = "" if name in self.started else \
                 f"; it never took START (its heartbeats name no run {self.run_id})"
+            said = self.beat_notes.get(name, "")
+            said = said[said.find("readers that"):] if "readers that" in said else ""
             reason = (f"run stalled at step {k} (t = {k * self.h:.6g} s): {name} made no "
                       f"progress for {idle:.1f} s on step {step} although its inputs are "
-                      f"published (it sends heartbeats: alive, but it hangs{never})")
+                      f"published (it sends heartbeats: alive, but it hangs{never}"
+                      + (f"; its {said}" if said else "") + ")")
         else:
             waits = ", ".join(f"{n} at {self.completed.get(n, -1)}" for n in self.roster)
             reason = (f"run stalled at step {k} (t = {k * self.h:.6g} s): no progress for "
