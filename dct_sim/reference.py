@@ -72,6 +72,11 @@ def engagement_lines(summary: dict, context: dict | None = None) -> list[str]:
     return lines
 
 
+#: moments that share a word elsewhere, told apart where they are printed
+EVENT_NOTES = {"lockup_s": "  (dog engagement: phase LOCKED; not the DOF merge, "
+                           "which ends the run end_after_lockup_s later)"}
+
+
 def format_summary(summary: dict, context: dict | None = None) -> str:
     """The summary as text; ``context`` (:func:`run_context`) names the run's landing offset
     and the study that covers it."""
@@ -79,7 +84,7 @@ def format_summary(summary: dict, context: dict | None = None) -> str:
              f"{summary['wall_time_s']:.2f} s wall (exchange step {summary['exchange_step_s']:g} s)"]
     for key, value in summary["events"].items():
         shown = "never" if value is None else f"{value * 1e3:8.2f} ms"
-        lines.append(f"  {key:22s} {shown}")
+        lines.append(f"  {key:22s} {shown}" + EVENT_NOTES.get(key, ""))
     lines.append(f"  stick-slip episodes    {summary['stick_slip_episodes']}")
     if "sync_cone_torque_nm" in summary:
         lines.append(f"  sync torque (eq. 4)    {summary['sync_cone_torque_nm']:.2f} Nm (cone slipping, "

@@ -110,7 +110,7 @@ def test_foreign_tcu_in_lockstep_completes_a_shift(procs, foreign_tcu_file, tmp_
     code, out, err = run_clock(procs, participants_param(OURS + ("tcu", "recorder")),
                                "scenario.exchange_step_s:=0.001")
     assert code == 0, out + err + tcu.describe()
-    assert re.search(r"s after lockup \(lockup at 0\.1\d+ s\)", out), out
+    assert re.search(r"s after the DOF merge \(15 to 14 DOF at 0\.1\d+ s\)", out), out
     assert rec.wait(20) == 0, rec.describe()
     # deterministic: identical to the monolithic run with our reference TCU (same law)
     import numpy as np
@@ -137,6 +137,6 @@ def test_foreign_tcu_outside_the_lockstep(procs, foreign_tcu_file):
     code, out, err = run_clock(procs, participants_param(OURS + ("tcu",)),
                                "scenario.exchange_step_s:=0.001")
     assert code == 0, out + err + tcu.describe()
-    assert re.search(r"s after lockup \(lockup at 0\.\d+ s\)", out), out
+    assert re.search(r"s after the DOF merge \(15 to 14 DOF at 0\.\d+ s\)", out), out
     tcu.stop()
     assert "commands sent" in tcu.stdout()

@@ -83,7 +83,7 @@ def test_repeated_final_tick_when_lockup_ends_the_run(nodes, module_procs, tmp_p
                                "scenario.end_after_lockup_s:=0.0")
     mono = simulate(load_config().replace_scenario(end_after_lockup_s=0.0), exchange_step_s=H).series
     assert s.tobytes() == mono.tobytes()
-    assert "0 s after lockup" in out
+    assert "0 s after the DOF merge" in out
 
 
 def test_missing_participant_is_named(nodes, module_procs):

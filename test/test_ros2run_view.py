@@ -98,7 +98,7 @@ def test_sim_clock_logs_ready_start_and_its_end_line(by_hand, ros_domain_id):
     assert f"ready as sim_clock, waiting for engine, actuator, plant, tcu, recorder to join on " \
         f"domain {ros_domain_id}" in lines
     one(lines, rf"run {RUN_ID} started: exchange step 0\.001 s, roster engine, actuator, plant, "
-               rf"tcu, recorder; ends at {END_S:g} s or [0-9.]+ s after lockup")
+               rf"tcu, recorder; ends at {END_S:g} s or [0-9.]+ s after the DOF merge")
     # its end line stays the one `dct-sim run` and the tests read (stdout when done)
     assert re.search(rf"^sim_clock: run {RUN_ID} done: .*\[{round(END_S / H) + 1} steps in "
                      r"[0-9.]+ s wall", out, re.M), out

@@ -250,8 +250,8 @@ class PlantNode(LockstepNode):
             return ""
         t = self.completed * self.h
         if c.lockup_step is not None and self.completed < c.n_max:
-            return (f"{c.after_lockup:g} s after lockup (lockup at {c.lockup_step * self.h:.6g} s),"
-                    f" step {self.completed}, t = {t:.6g} s")
+            return (f"{c.after_lockup:g} s after the DOF merge (15 to 14 DOF at "
+                    f"{c.lockup_step * self.h:.6g} s), step {self.completed}, t = {t:.6g} s")
         return f"end time reached: step {self.completed}, t = {t:.6g} s"
 
     def fill_ack(self, msg) -> None:

@@ -507,7 +507,7 @@ class SimClock(_node_base()):  # type: ignore[misc]
         sc = self.config.scenario
         announce.run_started(self, self.run_id, self.h, self.roster,
                              f"ends at {sc.end_time_s:g} s or {sc.end_after_lockup_s:g} s after "
-                             "lockup" + (", real time" if self.realtime else ""))
+                             "the DOF merge" + (", real time" if self.realtime else ""))
         last_start = last_status = last_resend = now
         roster = set(self.roster)
         while True:
