@@ -98,6 +98,12 @@ def add_arguments(parser) -> None:
                              "that divides --tcu-period (default: --tcu-period; finer is "
                              "smoother sim time, but a TCU that falls behind may then read an "
                              "older state, docs/TCU_CONTRACT.md)")
+    parser.add_argument("--clock-rate", type=float, default=None, metavar="HZ",
+                        help="/clock at HZ of wall time during the run, published by the plant "
+                             "after its state (sim time: its last step), so that a use_sim_time "
+                             "node (a free-running TCU, a viewer) sees sim time advance "
+                             "smoothly; default: sim_clock's, every 0.5 s. Not with "
+                             "--tcu-style ros (its /clock follows --clock-period)")
     parser.add_argument("--tcu-queue-depth", type=int, default=None, metavar="N",
                         help="--tcu-style ros: depth of your TCU's /dct/plant/state "
                              "subscription (default 10, as create_subscription(..., 10)): the "
@@ -303,6 +309,7 @@ class StatusWatcher:
         self.last = None
         self.last_at = 0.0                 # when ``last`` arrived
         self.final = None                  # the last DONE/FAILED status (it has the reason)
+        self.rediscover: tuple[list[str], str] | None = None   # sim_clock asks: start again
         self.first_running: tuple[float, int] | None = None
         self.end_wall: float | None = None
         self.heard = time.monotonic()
@@ -335,6 +342,8 @@ class StatusWatcher:
             self.end.note(msg.sim_time_s, msg.phase)
         if msg.state == self.RS.STATE_RUNNING and self.first_running is None:
             self.first_running = (now, msg.step)
+        if msg.state == self.RS.STATE_WAITING and msg.reason:
+            self.rediscover = self._protocol.parse_rediscover(msg.reason) or self.rediscover
         if msg.state in (self.RS.STATE_DONE, self.RS.STATE_FAILED):
             self.final = msg
             if self.end_wall is None:
@@ -445,6 +454,7 @@ def _argv(name: str, env: dict, params: list[str]) -> list[str]:
 
 
 LOCKED = PHASES.index("locked")
+CLOCK_RATE_MAX_HZ = 10_000.0    # --clock-rate: the plant's /clock at most this often
 
 
 class RunEnd:
@@ -580,6 +590,14 @@ def run(args) -> int:
     if not (0 < args.tcu_rate <= 1e5):
         raise UserError(f"--tcu-rate {args.tcu_rate}: expected a rate in (0, 100000] Hz")
     ros_tcu = ros_tcu_options(args, h)         # (node, period, depth, clock) or None
+    clock_rate = getattr(args, "clock_rate", None)
+    if clock_rate is not None:
+        if ros_tcu:
+            raise UserError("--clock-rate: not with --tcu-style ros (its /clock advances by "
+                            "--clock-period of sim time)")
+        if not (math.isfinite(clock_rate) and 0 < clock_rate <= CLOCK_RATE_MAX_HZ):
+            raise UserError(f"--clock-rate {clock_rate:g}: expected a rate in "
+                            f"(0, {CLOCK_RATE_MAX_HZ:g}] Hz")
     if not (args.join_timeout > 0):
         raise UserError(f"--join-timeout {args.join_timeout}: expected a positive number of s")
     if args.sched_fifo is not None:
@@ -646,6 +664,10 @@ def run(args) -> int:
                                    f"settle_s:={RUN_SETTLE_S!r}"],
     }
     plan = {n: plan[n] for n in started}
+    if getattr(args, "clock_rate", None) is not None:     # the plant's /clock (its module doc)
+        for n in ("plant", "sim_clock"):
+            if n in plan:
+                plan[n] = plan[n] + [f"clock_rate_hz:={float(args.clock_rate)!r}"]
     if ros_tcu:             # docs/TCU_CONTRACT.md, "the ordinary ROS 2 way"
         gated = [f"tcu_node:={ros_tcu[0]}", f"tcu_period_s:={ros_tcu[1]!r}"]
         for n in ("actuator", "plant", "sim_clock"):
@@ -671,6 +693,7 @@ def run(args) -> int:
     old_handlers = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     watcher = None
     restarted: set[str] = set()          # nodes started again after a crash in start-up
+    rediscovered = False                 # producers started again for a one-sided discovery
     t_start = time.monotonic()
     try:
         def start(name: str) -> None:
@@ -718,6 +741,16 @@ def run(args) -> int:
                 if failure is not None:
                     break
                 restarted.update(crashed)
+                continue
+            ask, watcher.rediscover = watcher.rediscover, None
+            if ask is not None and not rediscovered and not nodes.host and \
+                    watcher.first_running is None and all(r in plan for r in ask[0]):
+                # a reader that never learnt of a joined writer (one-sided DDS discovery):
+                # a new writer process is discovered afresh; nothing was recorded yet
+                rediscovered = True
+                failure = _restart_for_discovery(nodes, ask[0], ask[1], start, watcher)
+                if failure is not None:
+                    break
                 continue
             if "sim_clock" in codes:
                 break
@@ -875,15 +908,43 @@ def _restart_crashed(nodes, crashed: list[str], start, watcher) -> str | None:
               file=sys.stderr, flush=True)
     if "sim_clock" not in crashed:
         nodes.stop(["sim_clock"], grace_s=2.0)
-    watcher.spin(0.05)
-    if watcher.first_running is not None or "recorder" in nodes.poll():
+    if not _start_again(nodes, crashed, start, watcher):
         return (", ".join(f"{n} (killed by signal {-nodes.proc(n).returncode})"
                           for n in crashed) + ", just as the run started")
-    for name in [n for n in crashed if n != "sim_clock"] + ["sim_clock"]:
+    return None
+
+
+def _restart_for_discovery(nodes, roles: list[str], why: str, start, watcher) -> str | None:
+    """sim_clock asked (before any run): a joined member's reader has discovered no writer of
+    ``roles`` (one-sided DDS discovery under load, issue 17 item 4). Stop those nodes and
+    sim_clock, start them again once (sim_clock last, with the new pids). None, or the failure
+    if a run began meanwhile."""
+    print(f"dct-sim run: warning: {why}; starting {', '.join(roles)} again, once",
+          file=sys.stderr, flush=True)
+    stopping = list(dict.fromkeys([r for r in roles if r != "sim_clock"] + ["sim_clock"]))
+    for name in stopping:                        # their logs kept as <name>.rediscovered.log
+        try:
+            nodes.logs[name].replace(nodes.logs[name].with_suffix(".rediscovered.log"))
+        except (KeyError, OSError):
+            pass
+    nodes.stop(stopping, grace_s=2.0)
+    if not _start_again(nodes, stopping, start, watcher):
+        return f"{', '.join(roles)} (started again for discovery just as the run started)"
+    return None
+
+
+def _start_again(nodes, names: list[str], start, watcher) -> bool:
+    """Start ``names`` again (sim_clock last: it watches the others' pids) unless a run began
+    meanwhile or the recorder ended (False)."""
+    watcher.spin(0.05)
+    if watcher.first_running is not None or "recorder" in nodes.poll():
+        return False
+    for name in [n for n in names if n != "sim_clock"] + ["sim_clock"]:
         start(name)
     watcher.master_pid = nodes.children["sim_clock"].pid   # its statuses only
     watcher.heard = time.monotonic()             # the new master's silence counts from now
-    return None
+    watcher.last = None                          # the old master's last word is not the new's
+    return True
 
 
 MASTER_EXIT_S = 10.0            # sim_clock said its last word: it exits within this

@@ -95,3 +95,47 @@ def test_a_node_renews_its_unmatched_tick_reader_and_lives_on(procs, ros_observe
     finally:
         ros_observer.node.destroy_subscription(acks)
         ros_observer.node.destroy_publisher(tick_writer)
+
+
+def test_a_writer_no_reader_ever_discovers_is_started_again(procs, tmp_path):
+    """The other half (issue 17 item 4, seen in benchmarks/under_load.py): the recorder's
+    reader of /dct/tcu/command matched no writer and the recorder's graph named none, although
+    the TCU had joined and its writer had matched the recorder. A renewed reader cannot help;
+    a new writer process can. Fault injection (DCT_SIM_FAULT_HIDE_WRITER) makes the TCU's
+    first start write its commands under another name; sim_clock names the reader and asks,
+    dct-sim run starts the TCU (and sim_clock) again once, and the run is the monolith's."""
+    import json
+
+    from conftest import VENV_BIN, no_traceback
+    from dct_sim.config import load_config
+    from dct_sim.cosim import simulate
+
+    marker, summary = tmp_path / "hidden-once", tmp_path / "summary.json"
+    run = procs.start([str(VENV_BIN / "dct-sim"), "run", "--out", str(tmp_path / "bag"),
+                       "--summary-json", str(summary)],
+                      extra_env={rematch.FAULT_HIDE_WRITER: f"/dct/tcu/command:{marker}"},
+                      name="dct-sim-run")
+    assert run.wait(180) == 0, run.describe()
+    assert marker.exists()                          # the fault was injected, once
+    said = [x for x in run.stderr().splitlines() if "starting tcu again, once" in x]
+    assert len(said) == 1 and "reader of /dct/tcu/command has discovered no writer" in said[0] \
+        and "one-sided DDS discovery" in said[0], run.stderr()
+    got = json.loads(summary.read_text())
+    ref = json.loads(json.dumps(simulate(load_config()).summary()))
+    assert {k: v for k, v in got.items() if k not in ("wall_time_s", "tcu")} == \
+        {k: v for k, v in ref.items() if k != "wall_time_s"}
+    assert no_traceback([run.stdout(), run.stderr()])
+
+
+def test_join_notes_and_rediscovery_requests_read_back():
+    from dct_sim.nodes import protocol as P
+    assert P.parse_join_note(P.join_note("ab12")) == ("ab12", ())
+    note = P.join_note("ab12", ["/dct/tcu/command", "/dct/lockstep/tick"])
+    assert P.parse_join_note(note) == ("ab12", ("/dct/tcu/command", "/dct/lockstep/tick"))
+    assert P.producer_of("/dct/tcu/command") == "tcu"
+    assert P.producer_of("/dct/lockstep/tick") == "sim_clock" and P.producer_of("/x") is None
+    reason = P.rediscover_reason(["tcu"], "recorder", ["/dct/tcu/command"], 3.04)
+    roles, why = P.parse_rediscover(reason)
+    assert roles == ["tcu"] and why.startswith("recorder's reader of /dct/tcu/command has "
+                                               "discovered no writer for 3.0 s")
+    assert P.parse_rediscover("participants missing") is None

@@ -163,6 +163,7 @@ def test_a_ros_style_tcu_that_stops_answering_is_named(procs, tmp_path):
     (["--tcu-period", "0.0015"], "--tcu-period 0.0015: expected a positive multiple of the "
                                  "exchange step (0.001 s)"),
     (["--tcu-node", "9bad"], "--tcu-node '9bad'"),
+    (["--clock-rate", "50"], "--clock-rate: not with --tcu-style ros"),
 ])
 def test_bad_ros_style_options_are_refused_in_one_line(tmp_path, args, culprit):
     from cli_support import run_cli

@@ -51,16 +51,36 @@ def test_run_default_scenario_matches_reference(procs, tmp_path):
 
 def test_run_harmonic_engine(procs, tmp_path):
     """Also with the nodes started as their executables (--node-start exec, as ros2 run does;
-    the default test above forks them)."""
+    the default test above forks them), and with /clock at a set wall rate (--clock-rate,
+    issue 21 item 3): the plant publishes it, sim time never goes back and ends at the last
+    state, the rate is the one asked for, and the result is the monolith's all the same."""
     summary = tmp_path / "harmonic.json"
     child = procs.start([DCT_SIM, "run", "--engine", "harmonic", "--exchange-step", "0.0005",
                          "--out", str(tmp_path / "h"), "--summary-json", str(summary), "--quiet",
-                         "--node-start", "exec"], name="dct-sim-run")
+                         "--node-start", "exec", "--clock-rate", "50"], name="dct-sim-run")
     assert child.wait(240) == 0, child.describe()
     got = json.loads(summary.read_text())
     ref = simulate(load_config(), "harmonic", 0.0005).summary()
     assert got["engine"] == "harmonic"
     assert without_wall(got) == json.loads(json.dumps(without_wall(ref)))
+
+    from dct_sim import topics as T
+    from dct_sim.bags.reader import BagReader
+    bag = BagReader(tmp_path / "h")
+    clocks = [(m.publish_time_ns, m.log_time_ns) for m in bag.messages([T.CLOCK])]
+    states = [m.log_time_ns for m in bag.messages([T.PLANT_STATE])]
+    sim = [ns for _, ns in clocks]
+    assert sim == sorted(sim) and sim[0] == 0 and sim[-1] == states[-1], sim[-3:]
+    rated = clocks[1:-1]                 # the plant's at 50 Hz (first: START's, last: the end)
+    assert len(rated) >= 5, len(rated)
+    span_s = (rated[-1][0] - rated[0][0]) * 1e-9         # wall, as the recorder received them
+    steps = (rated[-1][1] - rated[0][1]) // 500_000       # exchange steps between them
+    n = len(rated) - 1
+    print(f"/clock: {len(clocks)} messages, {n / span_s:.1f} Hz over {span_s:.2f} s of wall "
+          f"time, {steps} steps")
+    # at most once a period (a step that takes longer delays the next one: no bursts)
+    assert n <= 50.0 * span_s * 1.1 + 2, (n, span_s)
+    assert n >= 0.5 * min(steps, 50.0 * span_s), (n, span_s, steps)
 
 
 def test_run_refuses_existing_bag(procs, tmp_path):

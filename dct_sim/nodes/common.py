@@ -754,7 +754,8 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
         """A raw publisher; returns ``send(bytes, step=None)`` (step: the message's, default the
         current ``k``), which publishes and keeps the bytes for a RESEND."""
         from collections import deque
-        pub = self.create_publisher(msg_type, topic, self._topics.qos_for(topic))
+        pub = self.create_publisher(msg_type, rematch.fault_hidden(topic) or topic,
+                                    self._topics.qos_for(topic))
         kept = deque(maxlen=self.P.OUTPUT_HISTORY)       # (step, bytes), oldest first
         slot = [pub.handle.publish_raw, kept, pub, topic]
         self._outputs.append(slot)
@@ -850,7 +851,8 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
                 self._master_lost = self.run_id          # the main loop abandons the run
         else:                          # JOIN.step: outputs not yet matched to a full roster
             self._joined_unmatched = unmatched = self._unmatched()
-            self._send_ack(self.P.JOIN, 0, unmatched, self.token)
+            self._send_ack(self.P.JOIN, 0, unmatched, self.P.join_note(
+                self.token, rematch.undiscovered(self, self._readers())))
 
     def _join_pending(self) -> bool:
         """Idle, and outputs were still unmatched at the last JOIN (the master starts a run

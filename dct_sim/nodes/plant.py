@@ -22,9 +22,14 @@ when it has fallen behind (the copies are byte-equal: the other nodes ignore the
 the recorder records one). sim_clock publishes the run's /clock of t = 0 before START. It
 waits, before a run's first message, until the named node reads /dct/plant/state and /clock.
 
+``clock_rate_hz`` > 0 (``dct-sim run --clock-rate HZ``, without a ROS-style TCU): the plant
+publishes /clock = t_k after PlantState(k) whenever 1/HZ of wall time has passed since the last
+one, and after the run's last state, so a use_sim_time node sees sim time advance smoothly;
+sim_clock then publishes only the run's first /clock (t = 0, at START).
+
 Parameters: ``config_file``, ``powertrain.*``, ``synchroniser.*``, ``vehicle.*``, ``scenario.*``;
 ``tcu_node`` (empty: no ROS-style TCU), ``tcu_period_s``, ``tcu_queue_depth``,
-``clock_period_s``.
+``clock_period_s``; ``clock_rate_hz``.
 """
 from __future__ import annotations
 
@@ -67,7 +72,7 @@ class PlantNode(LockstepNode):
     def __init__(self):
         super().__init__("plant", NODE_SECTIONS["plant"],
                          extra_params=("tcu_node", "tcu_period_s", "tcu_queue_depth",
-                                       "clock_period_s"))
+                                       "clock_period_s", "clock_rate_hz"))
         from dct_interfaces.msg import ActuatorOutput, EngineOutput, LockstepAck, PlantState
         from dct_sim import topics as T
         from dct_sim.nodes.wire import codec
@@ -81,9 +86,16 @@ class PlantNode(LockstepNode):
             self, "clock_period_s", 0.0, "a number of seconds >= 0 (0: tcu_period_s)",
             lambda v: v >= 0, "/clock period with a ROS-style TCU, a divisor of tcu_period_s "
             "(finer: smoother sim time, but a TCU that falls behind may read an older state)")
+        self.clock_rate_hz = node_parameter(
+            self, "clock_rate_hz", 0.0, "a rate in [0, 10000] Hz (0: sim_clock's /clock)",
+            lambda v: 0 <= v <= 10_000, "/clock at this rate of wall time, after the state "
+            "(sim time: the last step); 0: sim_clock publishes it every status period")
+        self._clock_every_s = 1.0 / self.clock_rate_hz if self.clock_rate_hz and \
+            not self.tcu_node else None
+        self._clock_due = 0.0                 # wall time (monotonic) of the next rated /clock
         self.gate_m = self.clock_m = 0
         self._clock_pub = None
-        if self.tcu_node:                     # /clock after every PlantState (module doc)
+        if self.tcu_node or self._clock_every_s:   # /clock after PlantState (module doc)
             from rosgraph_msgs.msg import Clock
             self._clock_pub = self.create_publisher(Clock, T.CLOCK, T.qos_for(T.CLOCK))
             self._clock_raw = self._clock_pub.handle.publish_raw
@@ -176,7 +188,14 @@ class PlantNode(LockstepNode):
         data = self._codec.encode(stamp_ns, self.run_id, step, plant_state_fields(out, final),
                                   plant_state_tail(out))
         self._send(data, step)
-        if self._clock_pub is not None and step > 0:          # t = 0: sim_clock's, before START
+        if self._clock_every_s is not None:           # --clock-rate: at a wall rate
+            now = time.monotonic()
+            if step > 0 and (now >= self._clock_due or final):
+                self._clock_due = max(self._clock_due + self._clock_every_s, now)
+                self._clock_raw(clock_cdr(stamp_ns))
+            elif step == 0:
+                self._clock_due = now + self._clock_every_s   # t = 0: sim_clock's, at START
+        elif self._clock_pub is not None and step > 0:  # t = 0: sim_clock's, before START
             if step % self.gate_m == 0:
                 for _ in range(self.tcu_queue_depth - 1):    # flush the TCU's queue (module doc)
                     self._state_raw(data)

@@ -197,6 +197,45 @@ class PublisherNodes:
         return name
 
 
+TICK_TOPIC = "/dct/lockstep/tick"
+REDISCOVER_AFTER_S = 3.0    # a joined member's reader that has discovered no writer of a joined
+                            # producer this long: dct-sim run starts that producer again, once
+REDISCOVER_MARK = "rediscover: "   # a WAITING status's reason that asks dct-sim run for it
+_UNDISCOVERED = " undiscovered "
+
+
+def producer_of(topic: str) -> str | None:
+    """The role that writes a lockstep topic (sim_clock for the tick), or None."""
+    return "sim_clock" if topic == TICK_TOPIC else PRODUCER.get(topic)
+
+
+def join_note(token: str, undiscovered=()) -> str:
+    """A JOIN's note: the process's token, then the topics whose reader has discovered no
+    writer at all (the ROS graph names none: a one-sided discovery when the writer's process
+    has joined)."""
+    return token + (_UNDISCOVERED + ",".join(undiscovered) if undiscovered else "")
+
+
+def parse_join_note(note: str) -> tuple[str, tuple[str, ...]]:
+    """:func:`join_note` -> (token, undiscovered topics)."""
+    token, _, rest = str(note).partition(_UNDISCOVERED)
+    return token, tuple(t for t in rest.split(",") if t)
+
+
+def rediscover_reason(roles, member: str, topics, waited_s: float) -> str:
+    return (f"{REDISCOVER_MARK}{','.join(roles)} ({member}'s reader of {', '.join(topics)} has "
+            f"discovered no writer for {waited_s:.1f} s although its process joined: one-sided "
+            "DDS discovery)")
+
+
+def parse_rediscover(reason: str) -> tuple[list[str], str] | None:
+    """A WAITING status's reason -> (roles to start again, why), or None."""
+    if not str(reason).startswith(REDISCOVER_MARK):
+        return None
+    roles, _, why = reason[len(REDISCOVER_MARK):].partition(" (")
+    return [r for r in roles.split(",") if r], why.rstrip(")")
+
+
 def roster_id(prefix: bytes, token: str) -> str:
     return f"{prefix.hex()}/{token}"
 

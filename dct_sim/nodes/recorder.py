@@ -586,7 +586,8 @@ class Recorder:
 
     def send(self, kind: int, step: int = 0, note: str = "") -> None:
         msg = self._ack_cls()
-        msg.note = self.token if kind == KIND_JOIN else note
+        msg.note = self.P.join_note(self.token, rematch.undiscovered(
+            self.node, self.run_readers())) if kind == KIND_JOIN else note
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(
             int(round(max(step, 0) * self.h * 1e9)), 1_000_000_000)
         msg.run_id = self.run_id or 0

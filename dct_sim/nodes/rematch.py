@@ -28,12 +28,39 @@ def _publishers(node, sub) -> tuple[int, int]:
         return 0, 0
 
 
+#: fault injection for the tests of the recovery (docs/RELIABILITY.md): ``TOPIC:MARKER`` makes
+#: the first node to write TOPIC (while the file MARKER does not exist: it creates it) write it
+#: under another name, so that no reader ever discovers its writer, as in a one-sided discovery
+FAULT_HIDE_WRITER = "DCT_SIM_FAULT_HIDE_WRITER"
+
+
+def fault_hidden(topic: str) -> str | None:
+    """The name to write ``topic`` under instead, once (:data:`FAULT_HIDE_WRITER`), or None."""
+    import os
+    spec = os.environ.get(FAULT_HIDE_WRITER, "")
+    hidden, _, marker = spec.partition(":")
+    if hidden != topic or not marker:
+        return None
+    try:
+        fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600)
+    except OSError:
+        return None                     # done once (or the marker cannot be made): no fault
+    os.close(fd)
+    return topic + "_hidden_by_fault_injection"
+
+
 def matched(sub) -> bool:
     """The reader matched a writer (False once destroyed: another thread renewed it)."""
     try:
         return sub.get_publisher_count() >= 1
     except Exception:   # noqa: BLE001
         return False
+
+
+def undiscovered(node, readers) -> list[str]:
+    """Topics whose reader matched no writer and whose writers the graph does not name either
+    (this participant has not discovered any: a renewal cannot help, a new writer can)."""
+    return [sub.topic_name for sub in readers if _publishers(node, sub) == (0, 0)]
 
 
 def unmatched_note(node, readers) -> str:

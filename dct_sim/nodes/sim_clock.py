@@ -11,7 +11,7 @@ The master is not a hop of a step (``dct_sim.nodes.protocol``):
 2. START: LockstepTick START (run id, roster, exchange step, end condition, real-time flag),
    repeated every ``protocol.HEARTBEAT_PERIOD_S`` until every roster member has started.
 3. RUNNING: follows the heartbeats (each carries the last step its sender completed), publishes
-   /clock (the plant's last step) and RunStatus every ``status_period_s``. When no participant
+   /clock (the plant's last step; with ``clock_rate_hz`` the plant's own) and RunStatus every ``status_period_s``. When no participant
    has moved for ``resend_after_s`` it sends RESEND (everyone re-publishes its latest outputs: a
    reader that matched after a message went out gets it now). A roster member silent for
    ``heartbeat_timeout_s`` has died, was stopped or hangs outside Python: the run fails at once,
@@ -52,7 +52,7 @@ FIRST_STEP_TIMEOUT_S = 10.0   # the first steps may wait for discovery among fre
 MATCH_GRACE_FULL_S = 10.0     # a full roster's wait for every reader to match before START
 OWN_PARAMS = ("participants", "participant_timeout_s", "stall_timeout_s", "heartbeat_timeout_s",
               "resend_after_s", "realtime", "run_id", "settle_s", "status_period_s",
-              "participant_pids", "tcu_node", "tcu_period_s")
+              "participant_pids", "tcu_node", "tcu_period_s", "clock_rate_hz")
 ROS_TCU_SETTLE_S = 0.3        # the ROS-style TCU seen this long in the graph: every side matched
 
 
@@ -120,6 +120,10 @@ class SimClock(_node_base()):  # type: ignore[misc]
         self.status_period_s = node_parameter(
             p, "status_period_s", 0.5, "a number of seconds in (0, 2] (participants abandon a "
             f"run after {MASTER_LOST_AFTER_S:g} s without a status)", lambda v: 0 < v <= 2.0)
+        self.clock_rate_hz = node_parameter(
+            p, "clock_rate_hz", 0.0, "a rate in [0, 10000] Hz", lambda v: 0 <= v <= 10_000,
+            "> 0: the plant publishes /clock at this wall rate (plant module doc); this node only "
+            "the run's first, t = 0")
         pids = node_parameter(
             p, "participant_pids", [""], "a list of name=pid (dct-sim run sets it)",
             lambda v: all(x == "" or ("=" in x and x.rsplit("=", 1)[1].isdigit()) for x in v),
@@ -163,6 +167,10 @@ class SimClock(_node_base()):  # type: ignore[misc]
         self.ids: dict[str, tuple[bytes, str]] = {}   # name -> (GUID prefix, token) of its JOIN
         self.unmatched: dict[str, int] = {}
         self.beat_notes: dict[str, str] = {}    # participant -> its last heartbeat's note
+        # participant -> (topics whose reader has discovered no writer, since): its JOIN's note
+        self.undiscovered: dict[str, tuple[tuple[str, ...], float]] = {}
+        self.rediscover_asked = False
+        self.waiting_reason = ""                # every WAITING status's reason (a request)
         self.own_prefix = b""                    # our own statuses come back: not foreign
         self.foreign_here = 0
         self.foreign_by: dict[str, int] = {}     # participants' counts (heartbeats)
@@ -237,7 +245,10 @@ class SimClock(_node_base()):  # type: ignore[misc]
                 self._foreign(f"a process joining as {name!r} during the run",
                               self._topic_names.LOCKSTEP_ACK, prefix)
                 return
-            self.ids[name] = (prefix, msg.note)
+            token, undiscovered = P.parse_join_note(msg.note)
+            self.ids[name] = (prefix, token)
+            if undiscovered != self.undiscovered.get(name, ((), now))[0]:
+                self.undiscovered[name] = (undiscovered, now)   # since when it says so
             self.unmatched[name] = int(msg.step)    # its outputs not yet matched (0: ready)
             self.last_heard[name] = now
             if name not in self.first_seen:
@@ -331,12 +342,14 @@ class SimClock(_node_base()):  # type: ignore[misc]
             return "tcu (free-running)"
         return "none"
 
-    def publish_clock(self, ros_tcu: bool = False) -> None:
+    def publish_clock(self, ros_tcu: bool = False, first: bool = False) -> None:
         """/clock = the plant's last step. With a ROS-style TCU the plant publishes /clock
         itself (module doc): only ``ros_tcu`` (t = 0 before START; a stalled period: the same
         time again)."""
         if self.tcu_node and not ros_tcu:
             return
+        if self.clock_rate_hz and not first:
+            return                        # the plant's, at the set rate (its module doc)
         ns = int(round(self.plant_step() * self.h * 1e9))
         c = self._clock_msg.clock
         c.sec, c.nanosec = divmod(ns, 1_000_000_000)
@@ -386,7 +399,7 @@ class SimClock(_node_base()):  # type: ignore[misc]
             present = [n for n in wanted if n in self.seen]
             if len(present) != last_count or now - last_status >= self.status_period_s:
                 last_count, last_status = len(present), now
-                self.publish_status()
+                self.publish_status(self.waiting_reason)
             if len(present) == len(wanted):
                 newest = max(self.first_seen.get(n, t0) for n in wanted)
                 roster = tuple(n for n in wanted if self.seen[n])
@@ -398,6 +411,8 @@ class SimClock(_node_base()):  # type: ignore[misc]
                 # load that can take seconds: wait for it); a partial roster never looks
                 # complete, so it starts 2 s after its last member joined
                 grace = MATCH_GRACE_FULL_S if set(P.ROLES) <= set(wanted) else 2.0
+                if not matched and not self.rediscover_asked:
+                    self._ask_rediscovery(wanted, now)
                 if now - newest >= self.settle_s and (matched or now - newest >= grace):
                     if not matched:
                         self._log_unmatched(wanted, roster, now - newest)
@@ -412,6 +427,31 @@ class SimClock(_node_base()):  # type: ignore[misc]
                                + (", ".join(sorted(self.seen)) or "none") + ")")
                 return False
             spin_once(0.05)
+
+    def _ask_rediscovery(self, wanted, now: float) -> None:
+        """A joined member whose reader has discovered no writer of a joined producer for
+        ``P.REDISCOVER_AFTER_S`` (one-sided discovery: that writer's process matched our reader,
+        our participant never learnt of the writer; a new reader cannot help): ask dct-sim
+        run, through a WAITING status, to start the producer again (a new participant is
+        discovered afresh). Once; by hand (no ``participant_pids``) a warning only."""
+        for member, (topics, since) in self.undiscovered.items():
+            if member not in wanted or not topics or now - since < P.REDISCOVER_AFTER_S:
+                continue
+            roles = sorted({r for t in topics if (r := P.producer_of(t)) is not None
+                            and (r == "sim_clock" or r in self.seen)})
+            if not roles:
+                continue                   # its writer's process has not joined: wait for it
+            reason = P.rediscover_reason(roles, member, topics, now - since)
+            self.rediscover_asked = True
+            if self.pids and all(r == "sim_clock" or r in self.pids for r in roles):
+                self.get_logger().warning(reason[len(P.REDISCOVER_MARK):] + ": asking dct-sim "
+                                          "run to start " + ", ".join(roles) + " again")
+                self.waiting_reason = reason
+                self.publish_status(reason)
+            else:
+                self.get_logger().warning(reason[len(P.REDISCOVER_MARK):] + "; starting it "
+                                          "again may help")
+            return
 
     def _ros_tcu_problem(self) -> str | None:
         """What the ROS graph does not (yet) show of the ROS-style TCU, or None."""
@@ -503,7 +543,7 @@ class SimClock(_node_base()):  # type: ignore[misc]
             self.last_heard[name] = now            # heard when it joined; silence counts from here
         self.publish_status()
         self._send_tick(P.START)
-        self.publish_clock()              # the run's first /clock (t = 0), in every bag
+        self.publish_clock(first=True)    # the run's first /clock (t = 0), in every bag
         sc = self.config.scenario
         announce.run_started(self, self.run_id, self.h, self.roster,
                              f"ends at {sc.end_time_s:g} s or {sc.end_after_lockup_s:g} s after "
