@@ -127,12 +127,16 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{args.runs} runs of dct-sim run {' '.join(extra)} beside {args.burners} busy loops; "
           f"load average before: {os.getloadavg()[0]:.1f}", flush=True)
     burners = start_burners(args.burners)
-    good = stalled = 0
+    good = stalled = recovered = 0
     try:
         for i in range(1, args.runs + 1):
             t0 = time.monotonic()
             code, err, got = run_once(args.dct_sim, out_dir / f"run_{i}", extra, args.timeout)
             took = time.monotonic() - t0
+            again = [x for x in err.splitlines() if "again, once" in x]
+            recovered += bool(again)
+            if again:                  # a restart in start-up (a crash, a one-sided discovery)
+                print(f"run {i}: {again[0]}", flush=True)
             if got is not None and comparable(got) == ref:
                 good += 1
                 rtf = got["sim_time_s"] / got["wall_time_s"] if got.get("wall_time_s") else 0.0
@@ -148,7 +152,9 @@ def main(argv: list[str] | None = None) -> int:
         if tmp is not None:
             tmp.cleanup()
     print(f"{good} of {args.runs} completed equal to the monolith, "
-          + ("none stalled" if not stalled else f"{stalled} stalled"), flush=True)
+          + ("none stalled" if not stalled else f"{stalled} stalled")
+          + f"; {recovered} with a node started again in start-up; load average after: "
+          f"{os.getloadavg()[0]:.1f}", flush=True)
     return 0 if good == args.runs else 1
 
 

@@ -815,6 +815,9 @@ def run(args) -> int:
         # sim_clock is done (or something failed): let the recorder close the bag (after a
         # failed run it does so final_linger_s after the FAILED status; SIGINT closes it too)
         clock_code = nodes.poll().get("sim_clock")
+        if clock_code == -TEARDOWN_SIGNAL and \
+                (nodes.final_progress(h) or "").lstrip().startswith("done"):
+            clock_code = 0         # done, then its teardown hung: _forgive_teardown_alarms
         if clock_code == 0 and failure is None:
             wait_s = 10.0          # a run done: the recorder writes its last messages
         elif watcher.first_running is None:
@@ -839,6 +842,7 @@ def run(args) -> int:
             printer.say(watcher.foreign_summary())
         codes = nodes.poll()
         nodes.stop()
+        _forgive_teardown_alarms(codes, watcher, nodes, printer, h)
         if stuck_recorder is not None:               # killed now: what did it leave?
             codes["recorder"] = nodes.proc("recorder").returncode
         timeline.mark("bag closed, nodes stopped")
@@ -966,6 +970,24 @@ def _stopped_before_start(nodes) -> str | None:
     stopped = [f"{name} ({why} before the run started)" for name in nodes.children
                if name != "sim_clock" and (why := _stopped(name, nodes)) is not None]
     return "; ".join(stopped) or None
+
+
+TEARDOWN_SIGNAL = signal.SIGALRM   # a node's own teardown bound (common.arm_exit_alarm)
+
+
+def _forgive_teardown_alarms(codes: dict, watcher, nodes, printer, h: float) -> None:
+    """A run that is done (our sim_clock's DONE, its last word in its log): a node ended by its
+    own teardown alarm had done all its work and hung in the DDS library afterwards; counted as
+    exit 0, with a warning."""
+    done = (nodes.final_progress(h) or "").lstrip().startswith("done")   # its own last word
+    hung = [n for n, c in codes.items() if c == -TEARDOWN_SIGNAL]
+    if not (done and hung):
+        return
+    for n in hung:
+        codes[n] = 0
+    printer.say(f"dct-sim run: warning: {', '.join(hung)} hung in the DDS library's teardown "
+                "after the run was done and ended by its own alarm (the run and its bag are "
+                "complete)")
 
 
 def _master_stuck(nodes, said_at: list[float]) -> str | None:

@@ -66,5 +66,7 @@ def test_runs_beside_two_busy_loops_complete_equal_to_the_monolith(procs, tmp_pa
     runs = re.findall(r"^run (\d+): completed, equal to the monolith, RTF ([0-9.]+)", out, re.M)
     assert [r[0] for r in runs] == ["1", "2"] and all(float(r[1]) > 0 for r in runs), out
     assert "beside 2 busy loops" in out
-    assert out.strip().endswith("2 of 2 completed equal to the monolith, none stalled"), out
+    assert re.search(r"^2 of 2 completed equal to the monolith, none stalled; [0-2] with a node "
+                     r"started again in start-up; load average after: [0-9.]+$", out.strip(),
+                     re.M), out
     assert no_traceback([out, bench.stderr()])

@@ -135,14 +135,18 @@ def test_full_disk_is_reported_in_one_line_and_the_bag_says_what_it_holds(procs,
     assert "cut short" in text or "in progress" in text, text[:400]
 
 
-def test_a_node_whose_dds_teardown_hangs_still_exits(tmp_path):
+@pytest.mark.parametrize("hang", ["sleeps", "holds-the-gil"])
+def test_a_node_whose_dds_teardown_hangs_still_exits(tmp_path, hang):
     """`main_entry` bounds the teardown (destroy_node, rclpy shutdown): a DDS participant whose
-    shutdown hangs in native code (seen once: a forked sim_clock, 10 s after its last word) is
+    shutdown hangs in native code (seen twice: a forked sim_clock, 10 s after its last word) is
     left behind after TEARDOWN_LIMIT_S with one line, and the node's exit code stands. The hang
-    is made here by a shutdown that sleeps; the node, rclpy and DDS are real."""
+    is made here by a shutdown that sleeps; the node, rclpy and DDS are real. A hang in native
+    code that holds the GIL (a C sleep through ctypes.PyDLL) stops that watchdog thread too:
+    then the kernel ends the process at TEARDOWN_HARD_S (SIGALRM, common.arm_exit_alarm)."""
     script = tmp_path / "hung_teardown.py"
+    hang_code = "time.sleep(60)" if hang == "sleeps" else "ctypes.PyDLL(None).sleep(60)"
     script.write_text(textwrap.dedent('''
-        import sys, time
+        import ctypes, sys, time
         import rclpy
         from dct_sim.nodes.common import main_entry
 
@@ -156,14 +160,45 @@ def test_a_node_whose_dds_teardown_hangs_still_exits(tmp_path):
             def destroy_node(self):
                 self.node.destroy_node()
 
-        rclpy.try_shutdown = lambda *a, **k: time.sleep(60)    # the hang
+        rclpy.try_shutdown = lambda *a, **k: HANG    # the hang
         sys.exit(main_entry(Quick, []))
-    '''))
+    ''').replace("HANG", hang_code))
     t0 = time.monotonic()
     p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60)
     took = time.monotonic() - t0
-    assert p.returncode == 7, p.stderr
     assert took < 20, took
+    if hang == "holds-the-gil":
+        assert p.returncode == -signal.SIGALRM, (p.returncode, p.stderr)
+        assert "Traceback" not in p.stderr, p.stderr
+        return
+    assert p.returncode == 7, p.stderr
     lines = [x for x in p.stderr.splitlines() if x.strip()]
     assert len(lines) == 1 and "quick: shutting down its DDS participant took over" in lines[0], \
         p.stderr
+
+
+@pytest.mark.parametrize("last_word, forgiven", [
+    ("sim_clock: run 7 done: final step done [205 steps in 0.700 s wall, 293 steps/s; 0.8 s "
+     "from START]", True),
+    ("sim_clock: run 7 FAILED: run stalled at step 3 [4 steps in 5.0 s wall, 1 steps/s; 5 s "
+     "from START]", False),
+])
+def test_a_teardown_alarm_after_a_done_run_counts_as_done(tmp_path, last_word, forgiven):
+    """`dct-sim run`'s reading of a node ended by its own teardown alarm (the test above): after
+    our sim_clock's "done" (its log) the node had finished its work: exit 0 and one warning;
+    after a failure it stays a failure."""
+    import io
+
+    from dct_sim import run as R
+    nodes = R.NodeSet({}, tmp_path)
+    nodes.logs["sim_clock"] = tmp_path / "sim_clock.log"
+    nodes.logs["sim_clock"].write_text(last_word + "\n")
+    stream = io.StringIO()
+    codes = {"sim_clock": -signal.SIGALRM, "plant": 0, "recorder": 0}
+    R._forgive_teardown_alarms(codes, None, nodes, R.ProgressPrinter(stream), 0.001)
+    if forgiven:
+        assert codes["sim_clock"] == 0
+        assert "sim_clock hung in the DDS library's teardown after the run was done" in \
+            stream.getvalue()
+    else:
+        assert codes["sim_clock"] == -signal.SIGALRM and stream.getvalue() == ""

@@ -304,6 +304,7 @@ def main_entry(factory: Callable, argv: list[str] | None = None, name: str = "",
         watchdog = threading.Timer(TEARDOWN_LIMIT_S, _teardown_hung, (label, code))
         watchdog.daemon = True
         watchdog.start()
+        arm_exit_alarm()
         if node is not None:
             try:
                 node.destroy_node()
@@ -318,6 +319,18 @@ def main_entry(factory: Callable, argv: list[str] | None = None, name: str = "",
 
 
 TEARDOWN_LIMIT_S = 3.0      # destroying the node and shutting rclpy down takes ~0.1 s
+TEARDOWN_HARD_S = 6         # then the kernel ends the process (SIGALRM), whatever holds it
+
+
+def arm_exit_alarm() -> None:
+    """The node's work is done and said: whatever follows (destroying wait sets, the node, the
+    DDS participant) ends within TEARDOWN_HARD_S, by SIGALRM with its default action -- the
+    kernel's, which needs neither the GIL nor the main thread: a clean-clone CI run saw a
+    sim_clock hang in native code after its last word with the GIL held, where the watchdog
+    thread (TEARDOWN_LIMIT_S) could not run. `dct-sim run` takes such an end after a run that
+    is done as done, with a warning (``run.TEARDOWN_SIGNAL``)."""
+    signal.signal(signal.SIGALRM, signal.SIG_DFL)
+    signal.alarm(TEARDOWN_HARD_S)
 
 
 def _teardown_hung(label: str, code) -> None:

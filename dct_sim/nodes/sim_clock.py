@@ -42,8 +42,8 @@ import random
 import sys
 import time
 
-from dct_sim.nodes.common import (MASTER_LOST_AFTER_S, Spinner, Terminated, main_entry,
-                                   ros_tcu_parameters, set_stamp, use_sim_time)
+from dct_sim.nodes.common import (MASTER_LOST_AFTER_S, Spinner, Terminated, arm_exit_alarm,
+                                  main_entry, ros_tcu_parameters, set_stamp, use_sim_time)
 from dct_sim.nodes import announce, protocol as P
 from dct_sim.ros_params import NODE_SECTIONS, declare_config, node_parameter
 
@@ -385,6 +385,7 @@ class SimClock(_node_base()):  # type: ignore[misc]
                 f"; {from_start:.3f} s from START]"
         print(f"sim_clock: run {self.run_id} {'done' if state == self._RS.STATE_DONE else 'FAILED'}"
               f": {reason}{rate}", file=stream, flush=True)
+        arm_exit_alarm()                  # its last word: the teardown is bounded from here
         if state == self._RS.STATE_DONE:
             return 0
         return EXIT_NUMERICAL if self.participant_failure is not None else 1
