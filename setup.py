@@ -133,6 +133,7 @@ setup(
     python_requires=">=3.11",
     packages=find_packages(include=[PACKAGE, PACKAGE + ".*"]),
     include_package_data=False,
+    package_data={PACKAGE: ["fastdds_localhost.xml"]},     # rosenv.DDS_PROFILE
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),

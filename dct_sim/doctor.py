@@ -233,6 +233,24 @@ def _module_exists(module: str) -> bool:
         return False
 
 
+def _check_dds_profile() -> Check:
+    """The project's Fast DDS profile (rosenv.DDS_PROFILE), or the user's own settings."""
+    var, path = rosenv.DDS_PROFILE
+    name = "Fast DDS profile"
+    if os.environ.get(var) == path:
+        import xml.etree.ElementTree as ET
+        try:
+            ET.parse(path)
+        except (OSError, ET.ParseError) as err:
+            return Check(FAIL, name, f"{path}: {_one_line(err)}")
+        return Check(PASS, name, f"{path}: data over shared memory, discovery over UDP on "
+                                 "127.0.0.1 with 4 MiB socket buffers")
+    own = sorted(k for k in os.environ if k.startswith(rosenv.TRANSPORT_VARS_PREFIXES))
+    if own:
+        return Check(INFO, name, "yours: " + ", ".join(f"{k}={os.environ[k]}" for k in own[:3]))
+    return Check(INFO, name, "none (discovery range not LOCALHOST): Fast DDS defaults")
+
+
 def _check_context() -> Check:
     if os.environ.get(rosenv.DISCOVERY_RANGE_VAR) != "LOCALHOST":
         return Check(INFO, "rclpy context", "skipped: ROS_AUTOMATIC_DISCOVERY_RANGE is not LOCALHOST")
@@ -260,7 +278,8 @@ def collect(context_check: bool = True) -> list[Check]:
     checks.append(_check_rmw() if rclpy_ok else Check(FAIL, "rmw", "rclpy does not import"))
     checks.append(_check_messages() if rclpy_ok
                   else Check(FAIL, "dct_interfaces messages", "rclpy does not import"))
-    checks += [_check_discovery_range(), _check_domain_id(), _check_ament_path()]
+    checks += [_check_discovery_range(), _check_dds_profile(), _check_domain_id(),
+               _check_ament_path()]
     sim, prefix = _check_ament(rosenv.PACKAGE)
     iface, _ = _check_ament(INTERFACE_PACKAGE)
     checks += [sim, iface]

@@ -43,7 +43,10 @@ def ament_prefix(prefix: str | os.PathLike | None = None) -> str | None:
 
 #: The user's own DDS transport settings: any of these set, the project sets no transport.
 TRANSPORT_VARS_PREFIXES = ("FASTDDS_", "FASTRTPS_", "RMW_FASTRTPS_")
-SHM_TRANSPORT = ("FASTDDS_BUILTIN_TRANSPORTS", "SHM")
+#: the project's Fast DDS profile for LOCALHOST discovery (shared memory for data, UDP on
+#: 127.0.0.1 with 4 MiB socket buffers for discovery: the file says why)
+DDS_PROFILE = ("FASTDDS_DEFAULT_PROFILES_FILE",
+               str(Path(__file__).resolve().with_name("fastdds_localhost.xml")))
 
 
 def ros_child_env(base: Mapping[str, str] | None = None,
@@ -51,9 +54,11 @@ def ros_child_env(base: Mapping[str, str] | None = None,
     """A copy of ``base`` (default ``os.environ``) fit for a ROS child process of dct_sim.
 
     * ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is set to ``LOCALHOST`` unless already set (non-empty);
-    * with discovery on this machine, Fast DDS uses its shared-memory transport only
-      (``FASTDDS_BUILTIN_TRANSPORTS=SHM``: about 1.3x cheaper per message than UDP on loopback;
-      nodes with the default transports still talk to these), unless the user set any
+    * with discovery on this machine, Fast DDS takes the project's profile
+      (``FASTDDS_DEFAULT_PROFILES_FILE``, :data:`DDS_PROFILE`): shared memory for the data (about
+      1.3x cheaper per message than UDP on loopback), UDP on 127.0.0.1 with 4 MiB socket
+      buffers for discovery (the operating system's 208 KiB lost discovery datagrams under load);
+      nodes with the default transports still talk to these; unless the user set any
       ``FASTDDS_*``, ``FASTRTPS_*`` or ``RMW_FASTRTPS_*`` variable -- theirs win;
     * ``AMENT_PREFIX_PATH`` gets ``sys.prefix`` in front, when that prefix has an ament index and
       is not listed yet (the venv of a ``./setup.sh`` install; a colcon install is already listed
@@ -76,12 +81,12 @@ def ros_child_env(base: Mapping[str, str] | None = None,
 def apply_dds_defaults(env) -> None:
     """The project's DDS defaults, in place (a child's environment, or a node's own
     ``os.environ`` before ``rclpy.init``): localhost discovery and, on this machine only, the
-    shared-memory transport -- each unless the user chose otherwise."""
+    project's Fast DDS profile -- each unless the user chose otherwise."""
     if not env.get(DISCOVERY_RANGE_VAR):
         env[DISCOVERY_RANGE_VAR] = DEFAULT_DISCOVERY_RANGE
     if env[DISCOVERY_RANGE_VAR] == "LOCALHOST" and not env.get("ROS_STATIC_PEERS") and not any(
             k.startswith(TRANSPORT_VARS_PREFIXES) for k in env):
-        env[SHM_TRANSPORT[0]] = SHM_TRANSPORT[1]
+        env[DDS_PROFILE[0]] = DDS_PROFILE[1]
 
 
 def _same_path(a: str, b: str) -> bool:

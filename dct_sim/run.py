@@ -680,7 +680,7 @@ def run(args) -> int:
     if replace:
         _remove_bag(out)                            # --force, and it is a bag
     old_env = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
-                                              rosenv.SHM_TRANSPORT[0])}
+                                              rosenv.DDS_PROFILE[0])}
     os.environ.update({k: env[k] for k in old_env if k in env})
     log_dir = Path(tempfile.mkdtemp(prefix="dct-sim-run-"))
     # SCHED_FIFO for the step's critical path; the recorder (48 steps of slack, chunk

@@ -22,6 +22,27 @@ def test_child_env_defaults_to_localhost_and_this_prefix():
     assert env["PATH"] == "/usr/bin"
 
 
+def test_the_dds_profile_keeps_discovery_on_loopback_with_big_socket_buffers():
+    """LOCALHOST: the project's Fast DDS profile (rosenv.DDS_PROFILE): shared memory and UDP on
+    127.0.0.1 only, 4 MiB socket buffers; any FASTDDS_* variable of the user's, or another
+    discovery range, and the profile is not set."""
+    import xml.etree.ElementTree as ET
+    env = rosenv.ros_child_env({"PATH": "/usr/bin"})
+    path = env[rosenv.DDS_PROFILE[0]]
+    ns = {"d": "http://www.eprosima.com"}
+    root = ET.parse(path).getroot()
+    udp = [t for t in root.iterfind(".//d:transport_descriptor", ns)
+           if t.findtext("d:type", namespaces=ns) == "UDPv4"]
+    assert len(udp) == 1 and [a.text for a in udp[0].iterfind(".//d:address", ns)] == ["127.0.0.1"]
+    assert int(udp[0].findtext("d:receiveBufferSize", namespaces=ns)) == 4 * 1024 * 1024
+    kinds = [t.findtext("d:type", namespaces=ns) for t in root.iterfind(".//d:transport_descriptor", ns)]
+    assert kinds == ["SHM", "UDPv4"]
+    assert root.findtext(".//d:useBuiltinTransports", namespaces=ns) == "false"
+    assert rosenv.DDS_PROFILE[0] not in rosenv.ros_child_env({"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"})
+    assert rosenv.DDS_PROFILE[0] not in rosenv.ros_child_env(
+        {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"})
+
+
 def test_child_env_keeps_the_users_choices():
     base = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "ROS_DOMAIN_ID": "7",
             "AMENT_PREFIX_PATH": os.pathsep.join(["/opt/other", sys.prefix])}

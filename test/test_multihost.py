@@ -194,7 +194,7 @@ def two_hosts(tmp_path: Path):
             time.sleep(0.05)
         base = rosenv.ros_child_env()                # the session's private ROS_DOMAIN_ID
         for k in [k for k in base if k.startswith(rosenv.TRANSPORT_VARS_PREFIXES)]:
-            del base[k]                              # the project's SHM default on one host
+            del base[k]                              # the project's one-host profile
         yield TwoHosts(a, b, procs, base)
     finally:
         notes = procs.cleanup()
