@@ -120,7 +120,10 @@ def test_killed_node_is_named_and_the_bag_keeps_every_completed_step(procs, tmp_
     status = failed[1]
     print(f"{victim}: FAILED status {detected:.2f} s after SIGKILL; dct-sim run exit "
           f"{t_end - t_kill:.2f} s after it")
-    assert detected < 2.0, f"{victim} killed: noticed after {detected:.2f} s"
+    # the reason says "exited": sim_clock saw the process end (it looks every 0.05 s), not the
+    # heartbeat silence (3 s); the observer in this process sees the status later under load
+    # (2.03 s once in a clean-clone CI run), so the bound is the heartbeat timeout
+    assert detected < 3.0, f"{victim} killed: noticed after {detected:.2f} s"
     assert f"{victim} (process" in status.reason and "exited" in status.reason, status.reason
     assert f"step {status.step}" in status.reason, status.reason
     assert code == 1, run.describe()
