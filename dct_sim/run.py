@@ -668,6 +668,9 @@ def run(args) -> int:
         for n in ("plant", "sim_clock"):
             if n in plan:
                 plan[n] = plan[n] + [f"clock_rate_hz:={float(args.clock_rate)!r}"]
+        for n in ("engine", "actuator", "plant", "tcu", "sim_clock"):  # the lockstep reads its
+            if n in plan:                                    # times from the messages: a
+                plan[n] = plan[n] + ["use_sim_time:=false"]  # /clock would only wake them
     if ros_tcu:             # docs/TCU_CONTRACT.md, "the ordinary ROS 2 way"
         gated = [f"tcu_node:={ros_tcu[0]}", f"tcu_period_s:={ros_tcu[1]!r}"]
         for n in ("actuator", "plant", "sim_clock"):
