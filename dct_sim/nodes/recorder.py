@@ -238,14 +238,14 @@ class Recorder:
         """The wait-set loop: wake on any message, let the step's others arrive (``batch_s``),
         take everything, report progress, keep the bag's chunks moving."""
         _rclpy, gc = _wait_set(self.node)
-        handles = [sub.handle for _, _, sub in self.subs]
+        handles = self._wake_handles()
         srvs = list(self.node.services)
         ws = _rclpy.WaitSet(len(handles), 1, 0, 0, len(srvs), 0, self.node.context.handle)
         try:
             while keep_going() and not self.done:
                 if self.subs_changed:              # a reader made anew (renew_lagging_readers)
                     self.subs_changed = False
-                    handles = [sub.handle for _, _, sub in self.subs]
+                    handles = self._wake_handles()
                 ws.clear_entities()
                 for h in handles:
                     ws.add_subscription(h)
@@ -260,6 +260,13 @@ class Recorder:
                 self.tend()
         finally:
             gc.destroy()
+
+    def _wake_handles(self) -> list:
+        """The readers whose messages wake the loop: all but /clock, which comes right after a
+        PlantState (``--clock-rate``: up to one per step) and is taken with it, or at the wait's
+        0.1 s timeout -- a wake-up per /clock cost 10 % of a run's stepping time
+        (benchmarks/run_clock.py)."""
+        return [sub.handle for topic, _, sub in self.subs if topic != T.CLOCK]
 
     def tend(self) -> None:
         """After a wake-up: take everything waiting, report progress, keep the bag's chunks
