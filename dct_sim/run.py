@@ -263,6 +263,15 @@ class NodeSet:
         return (f"  {state}: t = {t_s * 1e3:7.1f} ms{share}, {steps} steps in "
                 f"{float(wall):.3f} s, {int(rate):7d} steps/s")
 
+    def master_said(self, pattern: str) -> bool:
+        """sim_clock's log has a line matching ``pattern`` (its own words: "ready as sim_clock",
+        "run N started")."""
+        try:
+            text = self.logs["sim_clock"].read_text(errors="replace")
+        except (KeyError, OSError):
+            return False
+        return re.search(pattern, text) is not None
+
     def final_reason(self) -> str:
         """sim_clock's own last word from its log ("sim_clock: run N FAILED: <reason> [...]"),
         for when its last status did not reach us (it exits right after publishing it)."""
@@ -290,7 +299,9 @@ class StatusWatcher:
     ``protocol.from_process``). Anyone else's status is counted and named (``foreign``,
     :meth:`foreign_news`), never shown as progress, and never ends, pauses or fails the run."""
 
-    def __init__(self, master_pid: int | None = None, end: "RunEnd | None" = None):
+    def __init__(self, master_pid: int | None = None, end: "RunEnd | None" = None,
+                 _keep: "StatusWatcher | None" = None):
+        """``_keep`` (:meth:`renew`): a watcher whose counts and statuses carry over."""
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.serialization import deserialize_message
@@ -320,6 +331,12 @@ class StatusWatcher:
         self._deserialize = deserialize_message
         self.node.create_subscription(RunStatus, topics.RUN_STATUS, self._on_raw,
                                       topics.qos_for(topics.RUN_STATUS), raw=True)
+        if _keep is not None:
+            for name in ("last", "last_at", "final", "first_running", "end_wall", "heard",
+                         "foreign", "_outsiders", "rediscover", "renewals"):
+                setattr(self, name, getattr(_keep, name))
+        else:
+            self.renewals = 0
 
     def _on_raw(self, data, info) -> None:
         prefix = self._protocol.guid_prefix(info)
@@ -375,6 +392,29 @@ class StatusWatcher:
 
     def spin(self, timeout_s: float) -> None:
         self.executor.spin_once(timeout_sec=timeout_s)
+
+    def new_master(self, pid: int) -> None:
+        """A sim_clock started again before any run: its statuses only, and nothing of the old
+        one's (its FAILED on SIGINT would end the progress and the run's wall time)."""
+        self.master_pid = pid
+        self.heard = time.monotonic()            # the new master's silence counts from now
+        self.last = self.final = self.end_wall = self.rediscover = None
+
+    def deaf_for(self, now: float, master_alive: bool) -> float:
+        """Seconds without a status from our sim_clock while its process lives and has said
+        it started a run (it publishes one every 0.5 s): this watcher's reader may be the one
+        that never learnt of the master's writer (one-sided discovery); 0 otherwise."""
+        if not master_alive or self.final is not None:
+            return 0.0
+        return now - self.heard
+
+    def renew(self) -> None:
+        """A new DDS participant for this watcher (the same subscription): every other
+        participant discovers it afresh."""
+        self.close()
+        self.__init__(self.master_pid, self.end, _keep=self)
+        self.heard = time.monotonic()            # its silence counts from now
+        self.renewals += 1
 
     def master_silent(self, now: float, limit_s: float = MASTER_SILENCE_S) -> float | None:
         """Seconds since sim_clock's last status, if more than ``limit_s`` (it publishes one
@@ -760,8 +800,19 @@ def run(args) -> int:
             for warning in watcher.foreign_news(time.monotonic()):
                 printer.say(warning)
             failure = _master_stuck(nodes, said_at)
-            if failure is None and watcher.first_running is None:
+            if failure is None and watcher.first_running is None and \
+                    not nodes.master_said(MASTER_STARTED):   # (its log: the watcher may be deaf)
                 failure = _stopped_before_start(nodes)  # sim_clock names them once running
+            now = time.monotonic()
+            if watcher.renewals < WATCHER_RENEW_MAX and \
+                    watcher.deaf_for(now, "sim_clock" not in codes) > WATCHER_DEAF_S and \
+                    nodes.master_said(MASTER_READY):
+                # our sim_clock publishes a status every 0.5 s, yet none came: this watcher's
+                # reader may never have learnt of its writer (one-sided discovery)
+                watcher.renew()
+                printer.say(f"dct-sim run: warning: no run status from sim_clock for "
+                            f"{WATCHER_DEAF_S:g} s although it runs: this command's status "
+                            f"reader made anew ({watcher.renewals} of {WATCHER_RENEW_MAX})")
             if failure is not None:
                 break
             if not released and watcher.final is not None and \
@@ -948,9 +999,7 @@ def _start_again(nodes, names: list[str], start, watcher) -> bool:
         return False
     for name in [n for n in names if n != "sim_clock"] + ["sim_clock"]:
         start(name)
-    watcher.master_pid = nodes.children["sim_clock"].pid   # its statuses only
-    watcher.heard = time.monotonic()             # the new master's silence counts from now
-    watcher.last = None                          # the old master's last word is not the new's
+    watcher.new_master(nodes.children["sim_clock"].pid)
     return True
 
 
@@ -976,6 +1025,10 @@ def _stopped_before_start(nodes) -> str | None:
 
 
 TEARDOWN_SIGNAL = signal.SIGALRM   # a node's own teardown bound (common.arm_exit_alarm)
+MASTER_READY = r"\[sim_clock\]: ready as sim_clock"        # its log (announce.ready)
+MASTER_STARTED = r"\[sim_clock\]: run \d+ started"         # its log (announce.run_started)
+WATCHER_DEAF_S = 2.0         # no status from a running sim_clock this long: the watcher renewed
+WATCHER_RENEW_MAX = 2
 
 
 def _forgive_teardown_alarms(codes: dict, watcher, nodes, printer, h: float) -> None:

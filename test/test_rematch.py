@@ -120,6 +120,10 @@ def test_a_writer_no_reader_ever_discovers_is_started_again(procs, tmp_path):
     said = [x for x in run.stderr().splitlines() if "starting tcu again, once" in x]
     assert len(said) == 1 and "reader of /dct/tcu/command has discovered no writer" in said[0] \
         and "one-sided DDS discovery" in said[0], run.stderr()
+    # the new sim_clock's progress only: the old one's FAILED (on its SIGINT) is forgotten
+    progress = [x for x in run.stderr().splitlines() if x.lstrip().startswith("t =")]
+    assert any("steps/s" in x for x in progress), run.stderr()
+    assert "done: t =" in run.stderr() and "(100.0 %)" in run.stderr(), run.stderr()
     got = json.loads(summary.read_text())
     ref = json.loads(json.dumps(simulate(load_config()).summary()))
     assert {k: v for k, v in got.items() if k not in ("wall_time_s", "tcu")} == \
