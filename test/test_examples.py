@@ -68,7 +68,12 @@ def test_free_running_example_completes_a_shift_in_real_time(procs, tmp_path):
     ref = simulate(load_config()).summary()
     assert got["tcu"] == "tcu (free-running)"
     assert got["events"]["lockup_s"] is not None
-    # the command reaches the actuator within a millisecond or so of wall time: the engagement
-    # runs the same course, shifted by at most a few exchange steps
-    assert abs(got["events"]["lockup_s"] - ref["events"]["lockup_s"]) < 0.01, got["events"]
+    # its first command reaches the actuator once both sides have matched, within a few ms of
+    # wall time when the machine is quiet (0.15 s once in a clean-clone CI run: a real-time run
+    # waits for nobody); from the solenoid on, the engagement runs the reference's course
+    ev, rev = got["events"], ref["events"]
+    print(f"solenoid on at {ev['solenoid_on_s']:.3f} s (reference {rev['solenoid_on_s']:.3f} s)")
+    assert ev["solenoid_on_s"] - rev["solenoid_on_s"] < 0.5, ev
+    assert abs((ev["lockup_s"] - ev["solenoid_on_s"]) -
+               (rev["lockup_s"] - rev["solenoid_on_s"])) < 0.01, (ev, rev)
     assert got["realtime"]["periods"] > 0
