@@ -800,9 +800,10 @@ def run(args) -> int:
             for warning in watcher.foreign_news(time.monotonic()):
                 printer.say(warning)
             failure = _master_stuck(nodes, said_at)
-            if failure is None and watcher.first_running is None and \
-                    not nodes.master_said(MASTER_STARTED):   # (its log: the watcher may be deaf)
+            if failure is None and watcher.first_running is None:
                 failure = _stopped_before_start(nodes)  # sim_clock names them once running
+                if failure is not None and nodes.master_said(MASTER_STARTED):
+                    failure = None     # it has (its log): sim_clock names it; the watcher is deaf
             now = time.monotonic()
             if watcher.renewals < WATCHER_RENEW_MAX and \
                     watcher.deaf_for(now, "sim_clock" not in codes) > WATCHER_DEAF_S and \

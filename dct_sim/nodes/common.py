@@ -895,7 +895,7 @@ class LockstepNode(_node_base()):  # type: ignore[misc]
     def renew_lagging_readers(self) -> None:
         """Make anew each reader that matched no writer although the graph names one
         (:mod:`rematch`); from the spinning thread, outside the hot path."""
-        due = self._renewal.due(self._readers())
+        due = self._renewal.due(self._readers)      # the list only when a check is due
         for old in due:
             new = self._renewal.renew(old)
             if old is self._tick_sub:

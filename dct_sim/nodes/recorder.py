@@ -625,7 +625,7 @@ class Recorder:
     def renew_lagging_readers(self, now: float) -> None:
         """Make anew each reader that matched no writer although the graph names one
         (:mod:`dct_sim.nodes.rematch`); nothing waits on such a reader, so nothing is lost."""
-        for old in self.renewal.due(self.run_readers(), now):
+        for old in self.renewal.due(self.run_readers, now):
             new = self.renewal.renew(old, now)
             self.subs = [(t, c, new if s is old else s) for t, c, s in self.subs]
             self.subs_changed = True

@@ -86,12 +86,15 @@ class ReaderRenewal:
         self._checked = 0.0
 
     def due(self, readers, now: float | None = None) -> list:
-        """The readers (rclpy subscriptions) that matched no writer for RENEW_AFTER_S while
-        the graph names one (checked every CHECK_PERIOD_S; [] in between)."""
+        """The readers (rclpy subscriptions, or a function giving them: called only when a
+        check is due) that matched no writer for RENEW_AFTER_S while the graph names one
+        (checked every CHECK_PERIOD_S; [] in between)."""
         now = time.monotonic() if now is None else now
         if now - self._checked < CHECK_PERIOD_S:
             return []
         self._checked = now
+        if callable(readers):
+            readers = readers()
         out = []
         for sub in readers:
             topic = sub.topic_name
