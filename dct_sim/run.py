@@ -804,16 +804,6 @@ def run(args) -> int:
                 failure = _stopped_before_start(nodes)  # sim_clock names them once running
                 if failure is not None and nodes.master_said(MASTER_STARTED):
                     failure = None     # it has (its log): sim_clock names it; the watcher is deaf
-            now = time.monotonic()
-            if watcher.renewals < WATCHER_RENEW_MAX and \
-                    watcher.deaf_for(now, "sim_clock" not in codes) > WATCHER_DEAF_S and \
-                    nodes.master_said(MASTER_READY):
-                # our sim_clock publishes a status every 0.5 s, yet none came: this watcher's
-                # reader may never have learnt of its writer (one-sided discovery)
-                watcher.renew()
-                printer.say(f"dct-sim run: warning: no run status from sim_clock for "
-                            f"{WATCHER_DEAF_S:g} s although it runs: this command's status "
-                            f"reader made anew ({watcher.renewals} of {WATCHER_RENEW_MAX})")
             if failure is not None:
                 break
             if not released and watcher.final is not None and \
